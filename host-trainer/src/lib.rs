@@ -1,0 +1,1 @@
+//! Training of spiking actors with TD3 and the proxy target on the Gymnasium MuJoCo v4 tasks.

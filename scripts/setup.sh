@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# One idempotent set-up step for a fresh machine: libmujoco 3.17.0 from the PyPI wheel, the rustup
+# cross targets, and Debian's qemu-system-arm. Every step checks before it acts, so a second run is quick.
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+mj_dir="$root/third_party/mujoco"
+mj_lib="$mj_dir/lib"
+wheel_name="mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl"
+wheel_sha256="d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874"
+lib_sha256="23496b023ee80fb61ab71167e94bc649f9941710fde96b18bb8204fb332523ad"
+targets=(thumbv7em-none-eabihf thumbv6m-none-eabi riscv32imc-unknown-none-elf)
+
+fail() { echo "setup: FAILED: $*" >&2; exit 1; }
+step() { echo "setup: $*"; }
+
+sha_of() { sha256sum "$1" | cut -d' ' -f1; }
+
+install_mujoco() {
+    if [[ -f "$mj_lib/libmujoco.so.3.17.0" && "$(sha_of "$mj_lib/libmujoco.so.3.17.0")" == "$lib_sha256" && -L "$mj_lib/libmujoco.so" ]]; then
+        step "libmujoco 3.17.0 already in third_party/mujoco/lib"
+        return
+    fi
+    command -v python3 >/dev/null || fail "python3 is needed to fetch the mujoco wheel from PyPI"
+    mkdir -p "$mj_dir/wheel" "$mj_lib"
+    local wheel="$mj_dir/wheel/$wheel_name"
+    if [[ ! -f "$wheel" || "$(sha_of "$wheel")" != "$wheel_sha256" ]]; then
+        step "downloading mujoco==3.17.0 wheel from PyPI"
+        rm -f "$wheel"
+        python3 -m pip download --quiet --no-deps --only-binary=:all: --platform manylinux_2_28_x86_64 \
+            --python-version 3.11 --implementation cp --abi cp311 -d "$mj_dir/wheel" mujoco==3.17.0 \
+            || fail "pip could not download mujoco==3.17.0 from PyPI (is the PyPI registry reachable?)"
+        [[ -f "$wheel" ]] || fail "pip did not produce $wheel_name"
+    fi
+    [[ "$(sha_of "$wheel")" == "$wheel_sha256" ]] || fail "sha256 of $wheel_name is $(sha_of "$wheel"), expected $wheel_sha256"
+    step "extracting libmujoco.so.3.17.0"
+    python3 - "$wheel" "$mj_lib" <<'PY' || fail "could not extract libmujoco.so.3.17.0 from the wheel"
+import sys, zipfile, os
+wheel, out = sys.argv[1], sys.argv[2]
+data = zipfile.ZipFile(wheel).read("mujoco/libmujoco.so.3.17.0")
+tmp = os.path.join(out, "libmujoco.so.3.17.0.tmp")
+with open(tmp, "wb") as f:
+    f.write(data)
+os.chmod(tmp, 0o755)
+os.replace(tmp, os.path.join(out, "libmujoco.so.3.17.0"))
+PY
+    [[ "$(sha_of "$mj_lib/libmujoco.so.3.17.0")" == "$lib_sha256" ]] || fail "sha256 of the extracted libmujoco.so.3.17.0 does not match"
+    ln -sfn libmujoco.so.3.17.0 "$mj_lib/libmujoco.so"
+    rm -rf "$mj_dir/wheel"
+}
+
+install_targets() {
+    local installed missing=()
+    installed="$(rustup target list --installed)" || fail "rustup is not available"
+    for t in "${targets[@]}"; do grep -qx "$t" <<<"$installed" || missing+=("$t"); done
+    if ((${#missing[@]})); then
+        step "rustup target add ${missing[*]}"
+        rustup target add "${missing[@]}" || fail "rustup could not add targets: ${missing[*]}"
+    else
+        step "rustup targets present"
+    fi
+}
+
+install_qemu() {
+    if command -v qemu-system-arm >/dev/null; then
+        step "qemu-system-arm present"
+        return
+    fi
+    command -v apt-get >/dev/null || fail "qemu-system-arm is missing and apt-get is not available to install it"
+    local sudo=""
+    [[ $(id -u) -eq 0 ]] || sudo="sudo"
+    step "installing qemu-system-arm from Debian"
+    $sudo apt-get update -qq || fail "apt-get update failed (is the Debian registry reachable?)"
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq qemu-system-arm >/dev/null \
+        || fail "apt-get install qemu-system-arm failed"
+}
+
+install_mujoco
+install_targets
+install_qemu
+step "done"

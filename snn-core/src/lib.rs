@@ -1,0 +1,2 @@
+//! The deployable spiking actor network.
+#![no_std]
