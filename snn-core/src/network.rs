@@ -1,0 +1,581 @@
+//! Inference: observation → encoder spikes → spiking layers over T timesteps → rate decoder → action.
+//!
+//! Update order (the definition the trainer follows): at each timestep the encoder fires first,
+//! then layer 1, 2, …, the output population; a spike reaches the next layer in the same
+//! timestep. All state starts at zero on every call.
+
+use crate::encoder::{squash_f32, squash_q16, stimulation_f32, stimulation_q16};
+use crate::fixmath::tanh_q16;
+use crate::model::{Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
+use crate::neuron::{Dynamics, NeuronKind, encoder_step};
+use crate::scalar::{Q16, Q16_FRAC, Scalar, shift_round};
+
+/// How presynaptic spikes are turned into input currents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Only neurons that spiked touch memory: add their weight rows (the default).
+    Event,
+    /// Multiply-accumulate over every synapse, spiking or not (the baseline).
+    Dense,
+}
+
+/// Why an inference call was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum InferError {
+    /// The observation slice has the wrong length.
+    #[error("observation has {got} values, the model expects {expected}")]
+    ObservationLength {
+        /// Model's observation dimension.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+    /// The action slice has the wrong length.
+    #[error("action buffer has {got} values, the model produces {expected}")]
+    ActionLength {
+        /// Model's action dimension.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+    /// An observation is NaN or infinite.
+    #[error("observation {0} is not finite")]
+    NonFiniteObservation(usize),
+    /// The workspace's capacities are below what the model needs.
+    #[error("workspace too small: model needs {state_words} state words and width {width}")]
+    WorkspaceTooSmall {
+        /// State words needed.
+        state_words: usize,
+        /// Width needed.
+        width: usize,
+    },
+    /// The fixed-point path needs quantised (i16/i8) weights.
+    #[error("the fixed-point path needs a quantised model (i16 or i8 weights)")]
+    NotQuantised,
+}
+
+/// Activity measured during one inference.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Spikes over all timesteps: encoder at index 0, then each spiking layer.
+    pub spikes: [u32; MAX_LAYERS + 1],
+    /// Populations counted in `spikes` (encoder + spiking layers).
+    pub populations: usize,
+    /// Neurons per population, to turn spike counts into firing rates.
+    pub neurons: [u32; MAX_LAYERS + 1],
+    /// Timesteps of the inference.
+    pub timesteps: u32,
+    /// Synaptic operations: each presynaptic spike times its fan-out (the output population's
+    /// spikes count once each, for their one accumulate into the decoder).
+    pub sops: u64,
+    /// MACs a dense ANN actor of the same shape would need (paper Table 2's count).
+    pub dense_macs: u64,
+}
+
+impl Counters {
+    /// Fraction of neuron-timesteps that spiked in population `p` (0 = encoder).
+    pub fn firing_rate(&self, p: usize) -> f32 {
+        let slots = self.neurons[p] as f32 * self.timesteps as f32;
+        if slots == 0.0 {
+            0.0
+        } else {
+            self.spikes[p] as f32 / slots
+        }
+    }
+
+    /// Firing rate over all spiking layers (encoder excluded).
+    pub fn mean_layer_firing_rate(&self) -> f32 {
+        let (mut s, mut n) = (0u64, 0u64);
+        for p in 1..self.populations {
+            s += self.spikes[p] as u64;
+            n += self.neurons[p] as u64 * self.timesteps as u64;
+        }
+        if n == 0 { 0.0 } else { s as f32 / n as f32 }
+    }
+}
+
+/// Arithmetic that differs between the f32 and the fixed-point path.
+pub trait Numeric {
+    /// Scalar of observations, state and actions.
+    type S: Scalar;
+    /// Accumulator of weighted spike sums.
+    type Acc: Copy + Default;
+    /// Adds presynaptic neuron `j`'s weight row to the accumulators.
+    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [Self::Acc]);
+    /// Adds `flag[j] · row_j` for every presynaptic neuron, spiking or not.
+    fn add_dense(layer: &Layer<'_>, flags: &[u8], acc: &mut [Self::Acc]);
+    /// Input current of neuron `k` from its accumulator: bias plus the scaled sum.
+    fn current(layer: &Layer<'_>, k: usize, acc: Self::Acc) -> Self::S;
+    /// Squashes observations and computes every encoder neuron's stimulation.
+    fn stimulate(model: &Model<'_>, obs: &[Self::S], out: &mut [Self::S]);
+    /// Rate decoder: `a = centre + half·tanh(Σ w·count/T + b)`.
+    fn decode(model: &Model<'_>, counts: &[u8], bounds: &Bounds<Self::S>, action: &mut [Self::S]);
+    /// Converts a stored f32 constant.
+    fn constant(x: f32) -> Self::S;
+    /// Rejects observations this path cannot use.
+    fn check_obs(obs: &[Self::S]) -> Result<(), InferError>;
+    /// Rejects models this path cannot run.
+    fn check_model(model: &Model<'_>) -> Result<(), InferError>;
+}
+
+/// Action centres and half-ranges, precomputed per path.
+#[derive(Clone, Copy, Debug)]
+pub struct Bounds<S> {
+    centre: [S; MAX_ACT],
+    half: [S; MAX_ACT],
+}
+
+/// The f32 reference path (runs f32 and quantised weights; the latter dequantised exactly).
+#[derive(Clone, Copy, Debug)]
+pub struct F32Path;
+
+/// The integer path: Q15.16 state, i16/i8 weights, i32 accumulators.
+#[derive(Clone, Copy, Debug)]
+pub struct FixedPath;
+
+/// 2^−shift exactly, for shift ≤ MAX_SHIFT.
+#[inline(always)]
+fn pow2_neg(shift: u8) -> f32 {
+    f32::from_bits((127 - shift as u32) << 23)
+}
+
+#[inline(always)]
+fn row<T>(w: &[T], j: usize, n: usize) -> &[T] {
+    &w[j * n..(j + 1) * n]
+}
+
+impl Numeric for F32Path {
+    type S = f32;
+    type Acc = f32;
+
+    #[inline]
+    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [f32]) {
+        let n = layer.outputs;
+        match layer.weights {
+            Weights::F32(w) => acc.iter_mut().zip(row(w, j, n)).for_each(|(a, &w)| *a += w),
+            Weights::I16 { w, .. } => acc
+                .iter_mut()
+                .zip(row(w, j, n))
+                .for_each(|(a, &w)| *a += w as f32),
+            Weights::I8 { w, .. } => acc
+                .iter_mut()
+                .zip(row(w, j, n))
+                .for_each(|(a, &w)| *a += w as f32),
+        }
+    }
+
+    fn add_dense(layer: &Layer<'_>, flags: &[u8], acc: &mut [f32]) {
+        let n = layer.outputs;
+        for (j, &f) in flags.iter().enumerate() {
+            let s = f as f32;
+            match layer.weights {
+                Weights::F32(w) => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += w * s),
+                Weights::I16 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += w as f32 * s),
+                Weights::I8 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += w as f32 * s),
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn current(layer: &Layer<'_>, k: usize, acc: f32) -> f32 {
+        match layer.weights {
+            Weights::F32(_) => layer.bias[k] + acc,
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => {
+                layer.bias[k] + acc * pow2_neg(shift)
+            }
+        }
+    }
+
+    fn stimulate(model: &Model<'_>, obs: &[f32], out: &mut [f32]) {
+        let pop = model.header.enc_pop as usize;
+        for (i, &s) in obs.iter().enumerate() {
+            let x = squash_f32(s);
+            for j in i * pop..(i + 1) * pop {
+                out[j] = stimulation_f32(x, model.enc_mu[j], model.enc_sigma[j]);
+            }
+        }
+    }
+
+    fn decode(model: &Model<'_>, counts: &[u8], bounds: &Bounds<f32>, action: &mut [f32]) {
+        let pop = model.header.dec_pop as usize;
+        let t = model.header.timesteps as f32;
+        for (k, a) in action.iter_mut().enumerate() {
+            let mut z = 0.0f32;
+            for j in k * pop..(k + 1) * pop {
+                z += model.dec_w[j] * (counts[j] as f32 / t);
+            }
+            z += model.dec_b[k];
+            *a = bounds.centre[k] + bounds.half[k] * libm::tanhf(z);
+        }
+    }
+
+    fn constant(x: f32) -> f32 {
+        x
+    }
+
+    fn check_obs(obs: &[f32]) -> Result<(), InferError> {
+        match obs.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(InferError::NonFiniteObservation(i)),
+            None => Ok(()),
+        }
+    }
+
+    fn check_model(_: &Model<'_>) -> Result<(), InferError> {
+        Ok(())
+    }
+}
+
+impl Numeric for FixedPath {
+    type S = Q16;
+    type Acc = i32;
+
+    #[inline]
+    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [i32]) {
+        let n = layer.outputs;
+        match layer.weights {
+            Weights::I16 { w, .. } => acc
+                .iter_mut()
+                .zip(row(w, j, n))
+                .for_each(|(a, &w)| *a += w as i32),
+            Weights::I8 { w, .. } => acc
+                .iter_mut()
+                .zip(row(w, j, n))
+                .for_each(|(a, &w)| *a += w as i32),
+            // check_model keeps f32 weights off this path.
+            Weights::F32(_) => {}
+        }
+    }
+
+    fn add_dense(layer: &Layer<'_>, flags: &[u8], acc: &mut [i32]) {
+        let n = layer.outputs;
+        for (j, &f) in flags.iter().enumerate() {
+            let s = f as i32;
+            match layer.weights {
+                Weights::I16 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += w as i32 * s),
+                Weights::I8 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += w as i32 * s),
+                Weights::F32(_) => {}
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn current(layer: &Layer<'_>, k: usize, acc: i32) -> Q16 {
+        let shift = match layer.weights {
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => shift as i32,
+            Weights::F32(_) => Q16_FRAC as i32,
+        };
+        let scaled = shift_round(acc, shift - Q16_FRAC as i32);
+        Q16::from_bits(layer.bias_q[k]).add(Q16::from_bits(scaled))
+    }
+
+    fn stimulate(model: &Model<'_>, obs: &[Q16], out: &mut [Q16]) {
+        let f = model.fixed.as_ref().expect("checked by check_model");
+        let pop = model.header.enc_pop as usize;
+        for (i, &s) in obs.iter().enumerate() {
+            let x = squash_q16(s);
+            for j in i * pop..(i + 1) * pop {
+                out[j] = stimulation_q16(
+                    x,
+                    Q16::from_bits(f.enc_mu[j]),
+                    Q16::from_bits(f.enc_inv_sigma[j]),
+                );
+            }
+        }
+    }
+
+    fn decode(model: &Model<'_>, counts: &[u8], bounds: &Bounds<Q16>, action: &mut [Q16]) {
+        let f = model.fixed.as_ref().expect("checked by check_model");
+        let pop = model.header.dec_pop as usize;
+        let t = model.header.timesteps as i64;
+        for (k, a) in action.iter_mut().enumerate() {
+            let mut sum = 0i64;
+            for j in k * pop..(k + 1) * pop {
+                sum += f.dec_w[j] as i64 * counts[j] as i64;
+            }
+            // Round-half-away division by T keeps the rate term symmetric around zero.
+            let rate = if sum >= 0 {
+                (sum + t / 2) / t
+            } else {
+                (sum - t / 2) / t
+            };
+            let z = (rate + f.dec_b[k] as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            *a = bounds.centre[k].add(bounds.half[k].mul(tanh_q16(Q16::from_bits(z))));
+        }
+    }
+
+    fn constant(x: f32) -> Q16 {
+        Q16::from_f32(x)
+    }
+
+    fn check_obs(_: &[Q16]) -> Result<(), InferError> {
+        Ok(())
+    }
+
+    fn check_model(model: &Model<'_>) -> Result<(), InferError> {
+        if model.fixed.is_some() {
+            Ok(())
+        } else {
+            Err(InferError::NotQuantised)
+        }
+    }
+}
+
+/// Caller-owned memory for one inference: `STATE` scalar words and layers up to `WIDTH` wide.
+///
+/// [`Model::state_words`] and [`Model::max_width`] give the capacities a model needs.
+pub struct Workspace<N: Numeric, const STATE: usize, const WIDTH: usize> {
+    state: [N::S; STATE],
+    acc: [N::Acc; WIDTH],
+    spikes: [[u16; WIDTH]; 2],
+    flags: [u8; WIDTH],
+    counts: [u8; WIDTH],
+}
+
+impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WIDTH> {
+    /// A zeroed workspace (usable as a `static` initialiser).
+    pub fn new() -> Self {
+        Workspace {
+            state: [N::S::default(); STATE],
+            acc: [N::Acc::default(); WIDTH],
+            spikes: [[0; WIDTH]; 2],
+            flags: [0; WIDTH],
+            counts: [0; WIDTH],
+        }
+    }
+
+    /// Output-population spike counts of the last inference, `dec_pop` per action.
+    pub fn output_counts(&self) -> &[u8] {
+        &self.counts
+    }
+}
+
+impl<N: Numeric, const STATE: usize, const WIDTH: usize> Default for Workspace<N, STATE, WIDTH> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A model ready to run on one numeric path.
+#[derive(Clone, Debug)]
+pub struct Actor<'m, 'b, N: Numeric> {
+    model: &'m Model<'b>,
+    dynamics: Dynamics<N::S>,
+    enc_threshold: N::S,
+    bounds: Bounds<N::S>,
+    kernel: Kernel,
+}
+
+/// The f32 reference actor.
+pub type F32Actor<'m, 'b> = Actor<'m, 'b, F32Path>;
+/// The fixed-point actor that firmware runs.
+pub type FixedActor<'m, 'b> = Actor<'m, 'b, FixedPath>;
+
+impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
+    /// Prepares `model` for this path (constants converted once), with the event-driven kernel.
+    pub fn new(model: &'m Model<'b>) -> Result<Self, InferError> {
+        N::check_model(model)?;
+        let h = &model.header;
+        let mut bounds = Bounds {
+            centre: [N::S::ZERO; MAX_ACT],
+            half: [N::S::ZERO; MAX_ACT],
+        };
+        for k in 0..h.act_dim as usize {
+            let (lo, hi) = (h.action_low[k], h.action_high[k]);
+            bounds.centre[k] = N::constant(0.5 * (lo + hi));
+            bounds.half[k] = N::constant(0.5 * (hi - lo));
+        }
+        Ok(Actor {
+            model,
+            dynamics: Dynamics::new(&h.neuron),
+            enc_threshold: N::constant(h.enc_threshold),
+            bounds,
+            kernel: Kernel::Event,
+        })
+    }
+
+    /// The same actor with another accumulation kernel (results are identical).
+    pub fn with_kernel(mut self, kernel: Kernel) -> Self {
+        self.kernel = kernel;
+        self
+    }
+
+    /// The model this actor runs.
+    pub fn model(&self) -> &Model<'b> {
+        self.model
+    }
+
+    /// Maps one observation to an action, recording activity in `counters`.
+    pub fn infer<const STATE: usize, const WIDTH: usize>(
+        &self,
+        ws: &mut Workspace<N, STATE, WIDTH>,
+        obs: &[N::S],
+        action: &mut [N::S],
+        counters: &mut Counters,
+    ) -> Result<(), InferError> {
+        let m = self.model;
+        let h = &m.header;
+        if obs.len() != h.obs_dim as usize {
+            return Err(InferError::ObservationLength {
+                expected: h.obs_dim as usize,
+                got: obs.len(),
+            });
+        }
+        if action.len() != h.act_dim as usize {
+            return Err(InferError::ActionLength {
+                expected: h.act_dim as usize,
+                got: action.len(),
+            });
+        }
+        if m.state_words() > STATE || m.max_width() > WIDTH {
+            return Err(InferError::WorkspaceTooSmall {
+                state_words: m.state_words(),
+                width: m.max_width(),
+            });
+        }
+        N::check_obs(obs)?;
+
+        let n_enc = m.encoder_neurons();
+        let n_layers = m.layers.len();
+        *counters = Counters {
+            populations: n_layers + 1,
+            timesteps: h.timesteps as u32,
+            dense_macs: m.dense_ann_macs(),
+            ..Counters::default()
+        };
+        counters.neurons[0] = n_enc as u32;
+        for (l, layer) in m.layers.iter().enumerate() {
+            counters.neurons[l + 1] = layer.outputs as u32;
+        }
+
+        let Workspace {
+            state,
+            acc,
+            spikes,
+            flags,
+            counts,
+        } = ws;
+        state[..m.state_words()].fill(N::S::ZERO);
+        let n_out = h.output_neurons();
+        counts[..n_out].fill(0);
+        let (enc_v, rest) = state.split_at_mut(n_enc);
+        let (enc_a, neuron_state) = rest.split_at_mut(n_enc);
+        N::stimulate(m, obs, enc_a);
+        let words = h.neuron.kind.state_words();
+
+        let [cur, nxt] = spikes;
+        let (mut cur, mut nxt) = (&mut cur[..], &mut nxt[..]);
+        for _ in 0..h.timesteps {
+            let mut n_in = 0usize;
+            for j in 0..n_enc {
+                if encoder_step(&mut enc_v[j], enc_a[j], self.enc_threshold) {
+                    cur[n_in] = j as u16;
+                    n_in += 1;
+                }
+            }
+            counters.spikes[0] += n_in as u32;
+            let mut base = 0usize;
+            for (l, layer) in m.layers.iter().enumerate() {
+                let n = layer.outputs;
+                counters.sops += (n_in * n) as u64;
+                let acc = &mut acc[..n];
+                acc.fill(N::Acc::default());
+                match self.kernel {
+                    Kernel::Event => {
+                        for &j in &cur[..n_in] {
+                            N::add_row(layer, j as usize, acc);
+                        }
+                    }
+                    Kernel::Dense => {
+                        let flags = &mut flags[..layer.inputs];
+                        flags.fill(0);
+                        for &j in &cur[..n_in] {
+                            flags[j as usize] = 1;
+                        }
+                        N::add_dense(layer, flags, acc);
+                    }
+                }
+                let st = &mut neuron_state[base..base + words * n];
+                base += words * n;
+                let n_fired = self.update_layer(layer, acc, st, nxt);
+                counters.spikes[l + 1] += n_fired as u32;
+                if l + 1 == n_layers {
+                    for &k in &nxt[..n_fired] {
+                        counts[k as usize] += 1;
+                    }
+                    counters.sops += n_fired as u64;
+                }
+                core::mem::swap(&mut cur, &mut nxt);
+                n_in = n_fired;
+            }
+        }
+        N::decode(m, &counts[..n_out], &self.bounds, action);
+        Ok(())
+    }
+
+    /// Steps every neuron of one layer; writes the indices that fired to `fired`.
+    #[inline(always)]
+    fn update_layer(
+        &self,
+        layer: &Layer<'_>,
+        acc: &[N::Acc],
+        st: &mut [N::S],
+        fired: &mut [u16],
+    ) -> usize {
+        let n = layer.outputs;
+        let d = &self.dynamics;
+        let mut count = 0usize;
+        let mut emit = |k: usize, spike: bool| {
+            fired[count] = k as u16;
+            count += spike as usize;
+        };
+        match d.kind {
+            NeuronKind::Lif => {
+                for (k, v) in st.iter_mut().enumerate() {
+                    emit(k, d.lif(v, N::current(layer, k, acc[k])).spike);
+                }
+            }
+            NeuronKind::Clif => {
+                let (c, v) = st.split_at_mut(n);
+                for k in 0..n {
+                    emit(
+                        k,
+                        d.clif(&mut c[k], &mut v[k], N::current(layer, k, acc[k]))
+                            .spike,
+                    );
+                }
+            }
+            NeuronKind::Dn => {
+                let (c, rest) = st.split_at_mut(n);
+                let (v, u) = rest.split_at_mut(n);
+                for k in 0..n {
+                    emit(
+                        k,
+                        d.dn(
+                            &mut c[k],
+                            &mut v[k],
+                            &mut u[k],
+                            N::current(layer, k, acc[k]),
+                        )
+                        .spike,
+                    );
+                }
+            }
+        }
+        count
+    }
+}

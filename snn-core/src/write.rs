@@ -1,0 +1,284 @@
+//! Writing model files (feature `std`): the one writer the trainer, tests and tools share.
+
+use crate::crc::crc32;
+use crate::model::{
+    BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError, PREAMBLE_LEN,
+    WeightFormat, Weights, align_up,
+};
+use crate::neuron::NeuronParams;
+use crate::scalar::{Q16_FRAC, f32_to_fixed_bits};
+use std::vec::Vec;
+
+/// One spiking layer in f32: weights laid out per presynaptic neuron, `w[j·outputs + k]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerSpec {
+    /// Weights, `inputs × outputs`, row j holding presynaptic neuron j's outgoing weights.
+    pub weights: Vec<f32>,
+    /// Biases, one per neuron of the layer.
+    pub bias: Vec<f32>,
+}
+
+/// A complete spiking actor in f32, the input of [`ModelSpec::to_bytes`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelSpec {
+    /// Neuron model and constants.
+    pub neuron: NeuronParams,
+    /// Timesteps T.
+    pub timesteps: u8,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// Encoder neurons per observation dimension.
+    pub enc_pop: usize,
+    /// Output neurons per action dimension.
+    pub dec_pop: usize,
+    /// Encoder threshold.
+    pub enc_threshold: f32,
+    /// Encoder means, `enc_pop` per observation dimension.
+    pub enc_mu: Vec<f32>,
+    /// Encoder widths.
+    pub enc_sigma: Vec<f32>,
+    /// Hidden layers then the output population.
+    pub layers: Vec<LayerSpec>,
+    /// Decoder weights, `dec_pop` per action.
+    pub dec_w: Vec<f32>,
+    /// Decoder biases.
+    pub dec_b: Vec<f32>,
+    /// Lower action bounds.
+    pub action_low: Vec<f32>,
+    /// Upper action bounds.
+    pub action_high: Vec<f32>,
+}
+
+/// Largest shift s with `max_abs · 2^s ≤ qmax`, clamped to 0..=MAX_SHIFT.
+fn shift_for(max_abs: f32, qmax: f32) -> u8 {
+    if !(max_abs > 0.0) {
+        return MAX_SHIFT;
+    }
+    let s = libm::floorf(libm::log2f(qmax / max_abs));
+    let mut s = s.clamp(0.0, MAX_SHIFT as f32) as u8;
+    // log2 rounding can overshoot by one at exact powers of two.
+    while s > 0 && max_abs * libm::exp2f(s as f32) > qmax {
+        s -= 1;
+    }
+    s
+}
+
+fn quantise(w: &[f32], shift: u8, qmax: f32) -> impl Iterator<Item = i32> + '_ {
+    let scale = libm::exp2f(shift as f32);
+    w.iter()
+        .map(move |&x| libm::roundf(x * scale).clamp(-qmax, qmax) as i32)
+}
+
+fn push_f32(out: &mut Vec<u8>, xs: &[f32]) {
+    xs.iter()
+        .for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+}
+
+fn push_q16(out: &mut Vec<u8>, xs: impl Iterator<Item = f32>) {
+    xs.for_each(|x| out.extend_from_slice(&f32_to_fixed_bits(x, Q16_FRAC).to_le_bytes()));
+}
+
+fn pad(out: &mut Vec<u8>) {
+    out.resize(align_up(out.len()), 0);
+}
+
+impl ModelSpec {
+    /// Hidden widths (every layer but the output population).
+    pub fn hidden(&self) -> Vec<usize> {
+        self.layers[..self.layers.len().saturating_sub(1)]
+            .iter()
+            .map(|l| l.bias.len())
+            .collect()
+    }
+
+    /// Serialises the model with the given weight storage; the result is checked by the loader.
+    pub fn to_bytes(&self, format: WeightFormat) -> Result<Vec<u8>, ModelError> {
+        use ModelError::InconsistentSizes as Bad;
+        if self.layers.is_empty() {
+            return Err(Bad("a model needs at least the output layer"));
+        }
+        let narrow = |x: usize, what| u16::try_from(x).map_err(|_| Bad(what));
+        let narrow8 = |x: usize, what| u8::try_from(x).map_err(|_| Bad(what));
+        let mut hidden = heapless::Vec::new();
+        for w in self.hidden() {
+            hidden
+                .push(narrow(w, "hidden width")?)
+                .map_err(|_| Bad("too many hidden layers"))?;
+        }
+        let qmax = match format {
+            WeightFormat::F32 => 0.0,
+            WeightFormat::I16 => i16::MAX as f32,
+            WeightFormat::I8 => i8::MAX as f32,
+        };
+        let mut shifts = heapless::Vec::new();
+        if format.is_quantised() {
+            for l in &self.layers {
+                let max_abs = l.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+                shifts
+                    .push(shift_for(max_abs, qmax))
+                    .map_err(|_| Bad("too many layers"))?;
+            }
+        }
+        let header = Header {
+            neuron: self.neuron,
+            timesteps: self.timesteps,
+            obs_dim: narrow(self.obs_dim, "observation dimension")?,
+            act_dim: narrow(self.act_dim, "action dimension")?,
+            enc_pop: narrow8(self.enc_pop, "encoder population")?,
+            dec_pop: narrow8(self.dec_pop, "decoder population")?,
+            enc_threshold: self.enc_threshold,
+            hidden,
+            weights: format,
+            shifts,
+            action_low: heapless::Vec::from_slice(&self.action_low)
+                .map_err(|_| Bad("too many action bounds"))?,
+            action_high: heapless::Vec::from_slice(&self.action_high)
+                .map_err(|_| Bad("too many action bounds"))?,
+        };
+        self.check_lengths(&header)?;
+
+        let header_bytes = postcard::to_stdvec(&header).map_err(|_| ModelError::HeaderDecode)?;
+        let mut out = Vec::with_capacity(
+            PREAMBLE_LEN + header_bytes.len() + 4 * self.parameter_count() + 64 * BLOB_ALIGN,
+        );
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&0u16.to_le_bytes());
+        out.extend_from_slice(&(header_bytes.len() as u32).to_le_bytes());
+        out.extend_from_slice(&0u32.to_le_bytes());
+        out.extend_from_slice(&header_bytes);
+        pad(&mut out);
+        let blob = |out: &mut Vec<u8>, fill: &dyn Fn(&mut Vec<u8>)| {
+            fill(out);
+            pad(out);
+        };
+        blob(&mut out, &|o| push_f32(o, &self.enc_mu));
+        blob(&mut out, &|o| push_f32(o, &self.enc_sigma));
+        for (l, layer) in self.layers.iter().enumerate() {
+            blob(&mut out, &|o| match format {
+                WeightFormat::F32 => push_f32(o, &layer.weights),
+                WeightFormat::I16 => quantise(&layer.weights, header.shifts[l], qmax)
+                    .for_each(|q| o.extend_from_slice(&(q as i16).to_le_bytes())),
+                WeightFormat::I8 => quantise(&layer.weights, header.shifts[l], qmax)
+                    .for_each(|q| o.extend_from_slice(&(q as i8).to_le_bytes())),
+            });
+            blob(&mut out, &|o| push_f32(o, &layer.bias));
+        }
+        blob(&mut out, &|o| push_f32(o, &self.dec_w));
+        blob(&mut out, &|o| push_f32(o, &self.dec_b));
+        if format.is_quantised() {
+            blob(&mut out, &|o| push_q16(o, self.enc_mu.iter().copied()));
+            blob(&mut out, &|o| {
+                push_q16(o, self.enc_sigma.iter().map(|s| 1.0 / s))
+            });
+            for layer in &self.layers {
+                blob(&mut out, &|o| push_q16(o, layer.bias.iter().copied()));
+            }
+            blob(&mut out, &|o| push_q16(o, self.dec_w.iter().copied()));
+            blob(&mut out, &|o| push_q16(o, self.dec_b.iter().copied()));
+        }
+        let crc = crc32(&out[PREAMBLE_LEN..]);
+        out[12..16].copy_from_slice(&crc.to_le_bytes());
+        // The writer emits only what the loader accepts (NaN, ranges, shapes).
+        crate::AlignedBuf::new(&out).model()?;
+        Ok(out)
+    }
+
+    fn check_lengths(&self, h: &Header) -> Result<(), ModelError> {
+        use ModelError::InconsistentSizes as Bad;
+        let enc = h.encoder_neurons();
+        if self.enc_mu.len() != enc || self.enc_sigma.len() != enc {
+            return Err(Bad("encoder parameters do not match obs_dim × enc_pop"));
+        }
+        if self.dec_w.len() != h.output_neurons() || self.dec_b.len() != self.act_dim {
+            return Err(Bad("decoder parameters do not match act_dim × dec_pop"));
+        }
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (i, o) = h.layer_shape(l);
+            if layer.bias.len() != o || layer.weights.len() != i * o {
+                return Err(Bad("layer weights or biases do not match the layer shape"));
+            }
+        }
+        Ok(())
+    }
+
+    fn parameter_count(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.weights.len() + l.bias.len())
+            .sum::<usize>()
+            + 2 * self.enc_mu.len()
+            + self.dec_w.len()
+            + self.dec_b.len()
+    }
+
+    /// The f32 parameters of a loaded model (quantised weights dequantised exactly).
+    pub fn from_model(m: &Model<'_>) -> ModelSpec {
+        let h = &m.header;
+        let layers = m
+            .layers
+            .iter()
+            .map(|l| LayerSpec {
+                weights: match l.weights {
+                    Weights::F32(w) => w.to_vec(),
+                    Weights::I16 { w, shift } => w
+                        .iter()
+                        .map(|&q| q as f32 / libm::exp2f(shift as f32))
+                        .collect(),
+                    Weights::I8 { w, shift } => w
+                        .iter()
+                        .map(|&q| q as f32 / libm::exp2f(shift as f32))
+                        .collect(),
+                },
+                bias: l.bias.to_vec(),
+            })
+            .collect();
+        ModelSpec {
+            neuron: h.neuron,
+            timesteps: h.timesteps,
+            obs_dim: h.obs_dim as usize,
+            act_dim: h.act_dim as usize,
+            enc_pop: h.enc_pop as usize,
+            dec_pop: h.dec_pop as usize,
+            enc_threshold: h.enc_threshold,
+            enc_mu: m.enc_mu.to_vec(),
+            enc_sigma: m.enc_sigma.to_vec(),
+            layers,
+            dec_w: m.dec_w.to_vec(),
+            dec_b: m.dec_b.to_vec(),
+            action_low: h.action_low.to_vec(),
+            action_high: h.action_high.to_vec(),
+        }
+    }
+}
+
+/// Model bytes copied into 16-byte-aligned heap memory, for hosts reading files from disk.
+#[derive(Clone, Debug)]
+pub struct AlignedBuf {
+    words: Vec<u128>,
+    len: usize,
+}
+
+impl AlignedBuf {
+    /// Copies `bytes` into aligned storage.
+    pub fn new(bytes: &[u8]) -> Self {
+        let mut words = std::vec![0u128; bytes.len().div_ceil(16)];
+        bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        AlignedBuf {
+            words,
+            len: bytes.len(),
+        }
+    }
+
+    /// The bytes, aligned.
+    pub fn bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice::<u128, u8>(&self.words)[..self.len]
+    }
+
+    /// Parses the bytes as a model.
+    pub fn model(&self) -> Result<Model<'_>, ModelError> {
+        Model::from_bytes(self.bytes())
+    }
+}
