@@ -373,7 +373,7 @@ impl<'a> Model<'a> {
                 computed,
             });
         }
-        if bytes.as_ptr() as usize % 4 != 0 {
+        if !(bytes.as_ptr() as usize).is_multiple_of(4) {
             return Err(ModelError::Misaligned);
         }
 
@@ -481,13 +481,13 @@ impl<'a> Model<'a> {
         if h.action_low
             .iter()
             .zip(&h.action_high)
-            .any(|(lo, hi)| !(lo < hi) || hi - lo > 60_000.0)
+            .any(|(lo, hi)| lo >= hi || hi - lo > 60_000.0)
         {
             return Err(ModelError::ParamOutOfRange("action bounds"));
         }
         all_finite(self.enc_mu, "encoder means")?;
         all_finite(self.enc_sigma, "encoder widths")?;
-        if self.enc_sigma.iter().any(|s| !(s.abs() > 1e-4)) {
+        if self.enc_sigma.iter().any(|s| s.abs() <= 1e-4) {
             return Err(ModelError::ParamOutOfRange("encoder widths"));
         }
         for layer in &self.layers {
@@ -498,10 +498,10 @@ impl<'a> Model<'a> {
         }
         all_finite(self.dec_w, "decoder weights")?;
         all_finite(self.dec_b, "decoder biases")?;
-        if let Some(f) = &self.fixed {
-            if f.enc_inv_sigma.iter().any(|&s| s == 0) {
-                return Err(ModelError::ParamOutOfRange("encoder inverse widths"));
-            }
+        if let Some(f) = &self.fixed
+            && f.enc_inv_sigma.contains(&0)
+        {
+            return Err(ModelError::ParamOutOfRange("encoder inverse widths"));
         }
         Ok(())
     }

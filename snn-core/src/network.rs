@@ -100,8 +100,8 @@ pub trait Numeric {
     type S: Scalar;
     /// Accumulator of weighted spike sums.
     type Acc: Copy + Default;
-    /// Adds presynaptic neuron `j`'s weight row to the accumulators.
-    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [Self::Acc]);
+    /// Adds the weight rows of the presynaptic neurons listed in `spikes` to the accumulators.
+    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [Self::Acc]);
     /// Adds `flag[j] · row_j` for every presynaptic neuron, spiking or not.
     fn add_dense(layer: &Layer<'_>, flags: &[u8], acc: &mut [Self::Acc]);
     /// Input current of neuron `k` from its accumulator: bias plus the scaled sum.
@@ -139,6 +139,17 @@ fn pow2_neg(shift: u8) -> f32 {
     f32::from_bits((127 - shift as u32) << 23)
 }
 
+/// The event-driven kernel: only the rows of neurons that spiked are read.
+#[inline(always)]
+fn event_rows<W, A>(w: &[W], spikes: &[u16], n: usize, acc: &mut [A], add: impl Fn(&mut A, &W)) {
+    let acc = &mut acc[..n];
+    for &j in spikes {
+        acc.iter_mut()
+            .zip(row(w, j as usize, n))
+            .for_each(|(a, w)| add(a, w));
+    }
+}
+
 #[inline(always)]
 fn row<T>(w: &[T], j: usize, n: usize) -> &[T] {
     &w[j * n..(j + 1) * n]
@@ -148,19 +159,12 @@ impl Numeric for F32Path {
     type S = f32;
     type Acc = f32;
 
-    #[inline]
-    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [f32]) {
+    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [f32]) {
         let n = layer.outputs;
         match layer.weights {
-            Weights::F32(w) => acc.iter_mut().zip(row(w, j, n)).for_each(|(a, &w)| *a += w),
-            Weights::I16 { w, .. } => acc
-                .iter_mut()
-                .zip(row(w, j, n))
-                .for_each(|(a, &w)| *a += w as f32),
-            Weights::I8 { w, .. } => acc
-                .iter_mut()
-                .zip(row(w, j, n))
-                .for_each(|(a, &w)| *a += w as f32),
+            Weights::F32(w) => event_rows(w, spikes, n, acc, |a, &w| *a += w),
+            Weights::I16 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as f32),
+            Weights::I8 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as f32),
         }
     }
 
@@ -199,8 +203,12 @@ impl Numeric for F32Path {
         let pop = model.header.enc_pop as usize;
         for (i, &s) in obs.iter().enumerate() {
             let x = squash_f32(s);
-            for j in i * pop..(i + 1) * pop {
-                out[j] = stimulation_f32(x, model.enc_mu[j], model.enc_sigma[j]);
+            let r = i * pop..(i + 1) * pop;
+            let fields = model.enc_mu[r.clone()]
+                .iter()
+                .zip(&model.enc_sigma[r.clone()]);
+            for (o, (&mu, &sigma)) in out[r].iter_mut().zip(fields) {
+                *o = stimulation_f32(x, mu, sigma);
             }
         }
     }
@@ -209,9 +217,10 @@ impl Numeric for F32Path {
         let pop = model.header.dec_pop as usize;
         let t = model.header.timesteps as f32;
         for (k, a) in action.iter_mut().enumerate() {
+            let r = k * pop..(k + 1) * pop;
             let mut z = 0.0f32;
-            for j in k * pop..(k + 1) * pop {
-                z += model.dec_w[j] * (counts[j] as f32 / t);
+            for (&w, &c) in model.dec_w[r.clone()].iter().zip(&counts[r]) {
+                z += w * (c as f32 / t);
             }
             z += model.dec_b[k];
             *a = bounds.centre[k] + bounds.half[k] * libm::tanhf(z);
@@ -238,18 +247,11 @@ impl Numeric for FixedPath {
     type S = Q16;
     type Acc = i32;
 
-    #[inline]
-    fn add_row(layer: &Layer<'_>, j: usize, acc: &mut [i32]) {
+    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [i32]) {
         let n = layer.outputs;
         match layer.weights {
-            Weights::I16 { w, .. } => acc
-                .iter_mut()
-                .zip(row(w, j, n))
-                .for_each(|(a, &w)| *a += w as i32),
-            Weights::I8 { w, .. } => acc
-                .iter_mut()
-                .zip(row(w, j, n))
-                .for_each(|(a, &w)| *a += w as i32),
+            Weights::I16 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as i32),
+            Weights::I8 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as i32),
             // check_model keeps f32 weights off this path.
             Weights::F32(_) => {}
         }
@@ -288,12 +290,10 @@ impl Numeric for FixedPath {
         let pop = model.header.enc_pop as usize;
         for (i, &s) in obs.iter().enumerate() {
             let x = squash_q16(s);
-            for j in i * pop..(i + 1) * pop {
-                out[j] = stimulation_q16(
-                    x,
-                    Q16::from_bits(f.enc_mu[j]),
-                    Q16::from_bits(f.enc_inv_sigma[j]),
-                );
+            let r = i * pop..(i + 1) * pop;
+            let fields = f.enc_mu[r.clone()].iter().zip(&f.enc_inv_sigma[r.clone()]);
+            for (o, (&mu, &inv_sigma)) in out[r].iter_mut().zip(fields) {
+                *o = stimulation_q16(x, Q16::from_bits(mu), Q16::from_bits(inv_sigma));
             }
         }
     }
@@ -303,10 +303,12 @@ impl Numeric for FixedPath {
         let pop = model.header.dec_pop as usize;
         let t = model.header.timesteps as i64;
         for (k, a) in action.iter_mut().enumerate() {
-            let mut sum = 0i64;
-            for j in k * pop..(k + 1) * pop {
-                sum += f.dec_w[j] as i64 * counts[j] as i64;
-            }
+            let r = k * pop..(k + 1) * pop;
+            let sum: i64 = f.dec_w[r.clone()]
+                .iter()
+                .zip(&counts[r])
+                .map(|(&w, &c)| w as i64 * c as i64)
+                .sum();
             // Round-half-away division by T keeps the rate term symmetric around zero.
             let rate = if sum >= 0 {
                 (sum + t / 2) / t
@@ -495,11 +497,7 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                 let acc = &mut acc[..n];
                 acc.fill(N::Acc::default());
                 match self.kernel {
-                    Kernel::Event => {
-                        for &j in &cur[..n_in] {
-                            N::add_row(layer, j as usize, acc);
-                        }
-                    }
+                    Kernel::Event => N::add_rows(layer, &cur[..n_in], acc),
                     Kernel::Dense => {
                         let flags = &mut flags[..layer.inputs];
                         flags.fill(0);

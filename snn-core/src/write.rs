@@ -53,7 +53,8 @@ pub struct ModelSpec {
 
 /// Largest shift s with `max_abs · 2^s ≤ qmax`, clamped to 0..=MAX_SHIFT.
 fn shift_for(max_abs: f32, qmax: f32) -> u8 {
-    if !(max_abs > 0.0) {
+    // NaN and all-zero layers get the finest scale; the loader rejects NaN weights anyway.
+    if max_abs.is_nan() || max_abs <= 0.0 {
         return MAX_SHIFT;
     }
     let s = libm::floorf(libm::log2f(qmax / max_abs));
@@ -137,7 +138,7 @@ impl ModelSpec {
             action_high: heapless::Vec::from_slice(&self.action_high)
                 .map_err(|_| Bad("too many action bounds"))?,
         };
-        self.check_lengths(&header)?;
+        self.check_spec(&header)?;
 
         let header_bytes = postcard::to_stdvec(&header).map_err(|_| ModelError::HeaderDecode)?;
         let mut out = Vec::with_capacity(
@@ -186,7 +187,7 @@ impl ModelSpec {
         Ok(out)
     }
 
-    fn check_lengths(&self, h: &Header) -> Result<(), ModelError> {
+    fn check_spec(&self, h: &Header) -> Result<(), ModelError> {
         use ModelError::InconsistentSizes as Bad;
         let enc = h.encoder_neurons();
         if self.enc_mu.len() != enc || self.enc_sigma.len() != enc {
@@ -199,6 +200,10 @@ impl ModelSpec {
             let (i, o) = h.layer_shape(l);
             if layer.bias.len() != o || layer.weights.len() != i * o {
                 return Err(Bad("layer weights or biases do not match the layer shape"));
+            }
+            // Quantisation would turn a NaN into a plausible integer; refuse it here.
+            if layer.weights.iter().any(|w| !w.is_finite()) {
+                return Err(ModelError::NonFinite("layer weights"));
             }
         }
         Ok(())

@@ -1,0 +1,176 @@
+//! f32 reference vs fixed-point path on random models and observations.
+
+mod common;
+
+use common::{random_obs, random_spec};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use snn_core::{
+    AlignedBuf, Counters, F32Actor, F32Path, FixedActor, FixedPath, Kernel, NeuronKind, Q16,
+    WeightFormat, Workspace,
+};
+
+const STATE: usize = 4096;
+const WIDTH: usize = 512;
+
+struct Agreement {
+    count_agreement: f64,
+    mean_err: f64,
+    max_err: f64,
+    layer_rate: f64,
+}
+
+/// Runs `n` observations through the f32 actor of `f32_file` and the fixed actor of `q_file`.
+fn compare(f32_file: &[u8], q_file: &[u8], n: usize, seed: u64) -> Agreement {
+    let fbuf = AlignedBuf::new(f32_file);
+    let qbuf = AlignedBuf::new(q_file);
+    let fm = fbuf.model().unwrap();
+    let qm = qbuf.model().unwrap();
+    let fa = F32Actor::new(&fm).unwrap();
+    let qa = FixedActor::new(&qm).unwrap();
+    let mut fws = Box::new(Workspace::<F32Path, STATE, WIDTH>::new());
+    let mut qws = Box::new(Workspace::<FixedPath, STATE, WIDTH>::new());
+    let (obs_dim, act_dim) = (fm.header.obs_dim as usize, fm.header.act_dim as usize);
+    let n_out = fm.header.output_neurons();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut same, mut total, mut err_sum, mut err_max, mut rate) =
+        (0usize, 0usize, 0f64, 0f64, 0f64);
+    let mut c = Counters::default();
+    for _ in 0..n {
+        let obs = random_obs(&mut rng, obs_dim);
+        let obs_q: Vec<Q16> = obs.iter().map(|&x| Q16::from_num(x)).collect();
+        let mut af = vec![0f32; act_dim];
+        let mut aq = vec![Q16::ZERO; act_dim];
+        fa.infer(
+            &mut fws,
+            &obs_q.iter().map(|q| q.to_num::<f32>()).collect::<Vec<_>>(),
+            &mut af,
+            &mut c,
+        )
+        .unwrap();
+        rate += c.mean_layer_firing_rate() as f64;
+        qa.infer(&mut qws, &obs_q, &mut aq, &mut c).unwrap();
+        let fc = &fws.output_counts()[..n_out];
+        let qc = &qws.output_counts()[..n_out];
+        same += fc.iter().zip(qc).filter(|(a, b)| a == b).count();
+        total += n_out;
+        for (a, q) in af.iter().zip(&aq) {
+            // Bounds are [-1, 1]: the error is already a fraction of the half-range.
+            let e = (*a as f64 - q.to_num::<f64>()).abs();
+            err_sum += e;
+            err_max = err_max.max(e);
+        }
+    }
+    Agreement {
+        count_agreement: same as f64 / total as f64,
+        mean_err: err_sum / (n * act_dim) as f64,
+        max_err: err_max,
+        layer_rate: rate / n as f64,
+    }
+}
+
+#[test]
+fn fixed_point_tracks_f32_on_hopper_and_ant_shapes() {
+    for (name, obs, act) in [("Hopper", 11, 3), ("Ant", 27, 8)] {
+        for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
+            let gain = if kind == NeuronKind::Dn { 1.0 } else { 2.0 };
+            let spec = random_spec(11, kind, obs, act, &[256, 256], gain);
+            let f32_file = spec.to_bytes(WeightFormat::F32).unwrap();
+            for format in [WeightFormat::I16, WeightFormat::I8] {
+                let q_file = spec.to_bytes(format).unwrap();
+                // Same (dequantised) weights on both paths: only the Q15.16 arithmetic differs.
+                let arith = compare(&q_file, &q_file, 100, 5);
+                // f32 weights vs quantised weights: adds the weight rounding.
+                let total = compare(&f32_file, &q_file, 100, 5);
+                println!(
+                    "{name:6} {kind:?} {format:?}: firing {:.3}; arithmetic only: counts {:.4}, err mean {:.4} max {:.3}; \
+                     with weight rounding: counts {:.4}, err mean {:.4} max {:.3}",
+                    arith.layer_rate,
+                    arith.count_agreement,
+                    arith.mean_err,
+                    arith.max_err,
+                    total.count_agreement,
+                    total.mean_err,
+                    total.max_err
+                );
+                assert!(
+                    arith.layer_rate > 0.05 && arith.layer_rate < 0.6,
+                    "degenerate firing {}",
+                    arith.layer_rate
+                );
+                // Q15.16 state is ~2^-16 off per operation; only neurons within that distance of
+                // the threshold can flip, so nearly every output count agrees and the mean action
+                // error stays at the level of one count change in one action out of many.
+                assert!(
+                    arith.count_agreement > 0.985,
+                    "{name} {kind:?} {format:?} arithmetic counts {}",
+                    arith.count_agreement
+                );
+                assert!(
+                    arith.mean_err < 0.01,
+                    "{name} {kind:?} {format:?} arithmetic mean err {}",
+                    arith.mean_err
+                );
+                // Weight rounding adds half a step of max|w|/32767 (i16) or max|w|/127 (i8) per
+                // synapse. For i16 that is below the Q15.16 noise, so the bounds stay as above;
+                // i8 moves ~10 % of counts (measured 0.85-0.89), so its bound is looser. A flipped
+                // early spike can cascade, so single actions can be off by several counts: the
+                // maximum error is reported, not bounded.
+                let (counts, mean) = if format == WeightFormat::I16 {
+                    (0.985, 0.01)
+                } else {
+                    (0.80, 0.12)
+                };
+                assert!(
+                    total.count_agreement > counts,
+                    "{name} {kind:?} {format:?} counts {}",
+                    total.count_agreement
+                );
+                assert!(
+                    total.mean_err < mean,
+                    "{name} {kind:?} {format:?} mean err {}",
+                    total.mean_err
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn event_and_dense_kernels_give_identical_results() {
+    let spec = random_spec(3, NeuronKind::Clif, 11, 3, &[64, 64], 2.0);
+    for format in [WeightFormat::F32, WeightFormat::I16, WeightFormat::I8] {
+        let buf = AlignedBuf::new(&spec.to_bytes(format).unwrap());
+        let m = buf.model().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut ws = Box::new(Workspace::<F32Path, STATE, WIDTH>::new());
+        let ev = F32Actor::new(&m).unwrap();
+        let de = F32Actor::new(&m).unwrap().with_kernel(Kernel::Dense);
+        for _ in 0..20 {
+            let obs = random_obs(&mut rng, 11);
+            let (mut a, mut b) = ([0f32; 3], [0f32; 3]);
+            let (mut ca, mut cb) = (Counters::default(), Counters::default());
+            ev.infer(&mut ws, &obs, &mut a, &mut ca).unwrap();
+            de.infer(&mut ws, &obs, &mut b, &mut cb).unwrap();
+            assert_eq!(a, b);
+            assert_eq!(ca, cb);
+        }
+        if format != WeightFormat::F32 {
+            let mut ws = Box::new(Workspace::<FixedPath, STATE, WIDTH>::new());
+            let ev = FixedActor::new(&m).unwrap();
+            let de = FixedActor::new(&m).unwrap().with_kernel(Kernel::Dense);
+            for _ in 0..20 {
+                let obs: Vec<Q16> = random_obs(&mut rng, 11)
+                    .iter()
+                    .map(|&x| Q16::from_num(x))
+                    .collect();
+                let (mut a, mut b) = ([Q16::ZERO; 3], [Q16::ZERO; 3]);
+                let (mut ca, mut cb) = (Counters::default(), Counters::default());
+                ev.infer(&mut ws, &obs, &mut a, &mut ca).unwrap();
+                de.infer(&mut ws, &obs, &mut b, &mut cb).unwrap();
+                assert_eq!(a, b);
+                assert_eq!(ca, cb);
+            }
+        }
+    }
+}
