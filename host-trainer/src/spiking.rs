@@ -1,0 +1,618 @@
+//! The trainable spiking actor: snn-core's network in batched f32, with full BPTT over T.
+//!
+//! The forward pass steps every neuron through [`snn_core::neuron::Dynamics`] and the encoder
+//! through [`snn_core::neuron::encoder_step`], so what is trained is what snn-core deploys. It is
+//! computed layer-major: one matrix product gives a layer's input currents for all T timesteps
+//! (rows `t·B + b`), then the neuron recurrence runs over t. The backward pass follows the
+//! reference code's autograd: rectangular surrogate, gradient through the reset term (1 − S_{t−1}),
+//! straight-through encoder spikes (paper Eq. 15-16).
+
+use crate::nn::params::Init;
+use crate::nn::{Gemm, Linear, NnError, ParamBuf, ParamLayout, TanhScale};
+use rand::Rng;
+use snn_core::encoder::{
+    REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean, squash_f32, stimulation_f32,
+};
+use snn_core::neuron::{Dynamics, NeuronKind, NeuronParams, encoder_step};
+use snn_core::{LayerSpec, ModelSpec};
+use std::ops::Range;
+
+/// Whether gradients flow through the reset multiplier (1 − S_{t−1}).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResetGrad {
+    /// Through the reset, as PyTorch autograd does in the reference code (the default).
+    Through,
+    /// Reset treated as a constant, as hand-written BPTT after PopSAN-supp Eq. 9 does.
+    Detached,
+}
+
+/// The rectangular surrogate `dS/dH = height` where `|H − V_th| < half_width`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surrogate {
+    /// Half-width ω of the window.
+    pub half_width: f32,
+    /// Gradient inside the window (1 in the reference code; the paper's 1/(2ω) with ω = 0.5).
+    pub height: f32,
+}
+
+impl Surrogate {
+    /// The reference code's surrogate: 1 on |H − V_th| < 0.5.
+    pub const REFERENCE: Surrogate = Surrogate {
+        half_width: 0.5,
+        height: 1.0,
+    };
+
+    #[inline(always)]
+    fn grad(&self, h: f32, v_th: f32) -> f32 {
+        if (h - v_th).abs() < self.half_width {
+            self.height
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Architecture and training options of a spiking actor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpikingConfig {
+    /// Neuron model and constants.
+    pub neuron: NeuronParams,
+    /// Timesteps T.
+    pub timesteps: usize,
+    /// Encoder neurons per observation dimension.
+    pub enc_pop: usize,
+    /// Output neurons per action dimension.
+    pub dec_pop: usize,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Encoder IF threshold.
+    pub enc_threshold: f32,
+    /// Gradient through the reset term.
+    pub reset_grad: ResetGrad,
+    /// Surrogate gradient.
+    pub surrogate: Surrogate,
+}
+
+impl SpikingConfig {
+    /// The reference SAN (paper Table 6, authors' code): pops 10/10, hidden 256-256, T = 5.
+    pub fn reference(kind: NeuronKind) -> Self {
+        SpikingConfig {
+            neuron: NeuronParams::reference(kind),
+            timesteps: 5,
+            enc_pop: 10,
+            dec_pop: 10,
+            hidden: vec![256, 256],
+            enc_threshold: REFERENCE_THRESHOLD,
+            reset_grad: ResetGrad::Through,
+            surrogate: Surrogate::REFERENCE,
+        }
+    }
+}
+
+/// Everything the forward pass records for the backward pass (all rows `t·B + b`).
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    /// Batch rows of the last forward pass.
+    pub rows: usize,
+    /// tanh(obs), `B × obs_dim`.
+    pub x: Vec<f32>,
+    /// Encoder stimulations A, `B × n_enc`.
+    pub stim: Vec<f32>,
+    /// Spikes of each population (encoder first), `T·B × width`, as 0/1.
+    pub spikes: Vec<Vec<f32>>,
+    /// Per spiking layer: membrane compared with the threshold, H_t (DN: V_t), `T·B × width`.
+    pub h: Vec<Vec<f32>>,
+    /// Per spiking layer (DN only): V at the start of step t, after the previous reset.
+    pub v_start: Vec<Vec<f32>>,
+    /// Output firing rates, `B × n_out`.
+    pub rate: Vec<f32>,
+    /// tanh of the decoder output, `B × act_dim`.
+    pub tanh_z: Vec<f32>,
+}
+
+/// A spiking actor network with its parameters, workspaces and the last forward trace.
+#[derive(Clone, Debug)]
+pub struct SpikingActor {
+    /// All trainable parameters and their gradients.
+    pub params: ParamBuf,
+    /// The architecture.
+    pub config: SpikingConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    max_rows: usize,
+    dynamics: Dynamics<f32>,
+    enc_mu: Range<usize>,
+    enc_sigma: Range<usize>,
+    layers: Vec<Linear>,
+    dec_w: Range<usize>,
+    dec_b: Range<usize>,
+    head: TanhScale,
+    trace: Trace,
+    current: Vec<f32>,
+    grad_a: Vec<f32>,
+    grad_b: Vec<f32>,
+    z: Vec<f32>,
+    action: Vec<f32>,
+    d_z: Vec<f32>,
+}
+
+impl SpikingActor {
+    /// A freshly initialised actor (PyTorch defaults; encoder means evenly spaced on [−1, 1]).
+    pub fn new<R: Rng + ?Sized>(
+        obs_dim: usize,
+        bounds: TanhScale,
+        config: SpikingConfig,
+        max_rows: usize,
+        rng: &mut R,
+    ) -> Result<Self, NnError> {
+        if max_rows == 0 {
+            return Err(NnError::ZeroRows);
+        }
+        let act_dim = bounds.dim();
+        let (pe, pd, t) = (config.enc_pop, config.dec_pop, config.timesteps);
+        let mut widths = vec![obs_dim * pe];
+        widths.extend_from_slice(&config.hidden);
+        widths.push(act_dim * pd);
+        if let Some(index) = widths.iter().position(|&w| w == 0) {
+            return Err(NnError::ZeroWidth { index });
+        }
+        let mut layout = ParamLayout::new();
+        let enc_mu = layout.alloc(obs_dim * pe, Init::Constant(0.0));
+        let enc_sigma = layout.alloc(obs_dim * pe, Init::Constant(REFERENCE_SIGMA));
+        let layers: Vec<Linear> = widths
+            .windows(2)
+            .map(|w| Linear::new(&mut layout, w[0], w[1]))
+            .collect();
+        let dec_w = layout.alloc(act_dim * pd, Init::torch_default(pd));
+        let dec_b = layout.alloc(act_dim, Init::torch_default(pd));
+        let mut params = layout.init(rng);
+        for (n, mu) in params.values[enc_mu.clone()].iter_mut().enumerate() {
+            *mu = reference_mean(n % pe, pe);
+        }
+        let widest = *widths.iter().max().unwrap_or(&1);
+        let trace = Trace {
+            rows: 0,
+            x: vec![0.0; max_rows * obs_dim],
+            stim: vec![0.0; max_rows * obs_dim * pe],
+            spikes: widths
+                .iter()
+                .map(|&w| vec![0.0; t * max_rows * w])
+                .collect(),
+            h: widths[1..]
+                .iter()
+                .map(|&w| vec![0.0; t * max_rows * w])
+                .collect(),
+            v_start: match config.neuron.kind {
+                NeuronKind::Dn => widths[1..]
+                    .iter()
+                    .map(|&w| vec![0.0; t * max_rows * w])
+                    .collect(),
+                _ => Vec::new(),
+            },
+            rate: vec![0.0; max_rows * act_dim * pd],
+            tanh_z: vec![0.0; max_rows * act_dim],
+        };
+        Ok(SpikingActor {
+            params,
+            dynamics: Dynamics::new(&config.neuron),
+            config,
+            obs_dim,
+            act_dim,
+            max_rows,
+            enc_mu,
+            enc_sigma,
+            layers,
+            dec_w,
+            dec_b,
+            head: bounds,
+            trace,
+            current: vec![0.0; t * max_rows * widest],
+            grad_a: vec![0.0; t * max_rows * widest],
+            grad_b: vec![0.0; t * max_rows * widest],
+            z: vec![0.0; max_rows * act_dim],
+            action: vec![0.0; max_rows * act_dim],
+            d_z: vec![0.0; max_rows * act_dim],
+        })
+    }
+
+    /// Observation dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action dimension.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// Largest batch the workspaces hold.
+    pub fn max_rows(&self) -> usize {
+        self.max_rows
+    }
+
+    /// The spiking layers (hidden, then the output population).
+    pub fn layers(&self) -> &[Linear] {
+        &self.layers
+    }
+
+    /// Parameter ranges of the encoder means and widths.
+    pub fn encoder_ranges(&self) -> (Range<usize>, Range<usize>) {
+        (self.enc_mu.clone(), self.enc_sigma.clone())
+    }
+
+    /// Parameter ranges of the decoder weights and biases.
+    pub fn decoder_ranges(&self) -> (Range<usize>, Range<usize>) {
+        (self.dec_w.clone(), self.dec_b.clone())
+    }
+
+    /// The record of the last forward pass.
+    pub fn trace(&self) -> &Trace {
+        &self.trace
+    }
+
+    /// Mutable access to the record, for checks that replay the backward pass on a known trace.
+    pub fn trace_mut(&mut self) -> &mut Trace {
+        &mut self.trace
+    }
+
+    /// Actions (`rows × act_dim`) for a batch of observations (`rows × obs_dim`).
+    pub fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
+        assert_eq!(
+            obs.len() % self.obs_dim,
+            0,
+            "spiking actor: observation length is not a multiple of obs_dim"
+        );
+        let rows = obs.len() / self.obs_dim;
+        assert!(
+            rows <= self.max_rows,
+            "spiking actor: batch of {rows} exceeds max_rows {}",
+            self.max_rows
+        );
+        let (t_steps, pe) = (self.config.timesteps, self.config.enc_pop);
+        let n_enc = self.obs_dim * pe;
+        let p = &self.params.values;
+        let tr = &mut self.trace;
+        tr.rows = rows;
+
+        let (mu, sigma) = (&p[self.enc_mu.clone()], &p[self.enc_sigma.clone()]);
+        for (b, o) in obs.chunks_exact(self.obs_dim).enumerate() {
+            for (i, &s) in o.iter().enumerate() {
+                let x = squash_f32(s);
+                tr.x[b * self.obs_dim + i] = x;
+                for n in i * pe..(i + 1) * pe {
+                    tr.stim[b * n_enc + n] = stimulation_f32(x, mu[n], sigma[n]);
+                }
+            }
+        }
+        // Encoder potentials are only needed during the forward pass: gradient scratch holds them.
+        let v = &mut self.grad_a[..rows * n_enc];
+        v.fill(0.0);
+        let stim = &tr.stim[..rows * n_enc];
+        for t in 0..t_steps {
+            let out = &mut tr.spikes[0][t * rows * n_enc..(t + 1) * rows * n_enc];
+            for ((o, v), &a) in out.iter_mut().zip(v.iter_mut()).zip(stim) {
+                *o = encoder_step(v, a, self.config.enc_threshold) as u8 as f32;
+            }
+        }
+
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (n_in, n) = (layer.in_dim, layer.out_dim);
+            let cur = &mut self.current[..t_steps * rows * n];
+            layer.forward(g, p, &tr.spikes[l][..t_steps * rows * n_in], cur);
+            let spikes = &mut tr.spikes[l + 1][..t_steps * rows * n];
+            let h = &mut tr.h[l][..t_steps * rows * n];
+            let width = rows * n;
+            let (c, rest) = self.grad_b[..3 * width].split_at_mut(width);
+            let (vv, u) = rest.split_at_mut(width);
+            c.fill(0.0);
+            vv.fill(0.0);
+            u.fill(0.0);
+            let d = &self.dynamics;
+            for t in 0..t_steps {
+                let r = t * width..(t + 1) * width;
+                let (cur, h, s) = (&cur[r.clone()], &mut h[r.clone()], &mut spikes[r.clone()]);
+                match d.kind {
+                    NeuronKind::Lif => {
+                        for k in 0..width {
+                            let f = d.lif(&mut vv[k], cur[k]);
+                            h[k] = f.h;
+                            s[k] = f.spike as u8 as f32;
+                        }
+                    }
+                    NeuronKind::Clif => {
+                        for k in 0..width {
+                            let f = d.clif(&mut c[k], &mut vv[k], cur[k]);
+                            h[k] = f.h;
+                            s[k] = f.spike as u8 as f32;
+                        }
+                    }
+                    NeuronKind::Dn => {
+                        let vs = &mut tr.v_start[l][r];
+                        for k in 0..width {
+                            vs[k] = vv[k];
+                            let f = d.dn(&mut c[k], &mut vv[k], &mut u[k], cur[k]);
+                            h[k] = f.h;
+                            s[k] = f.spike as u8 as f32;
+                        }
+                    }
+                }
+            }
+        }
+        self.decode(rows)
+    }
+
+    /// Rate decoder and tanh head on the output population's spikes of the trace.
+    fn decode(&mut self, rows: usize) -> &[f32] {
+        let (t_steps, pd, act) = (self.config.timesteps, self.config.dec_pop, self.act_dim);
+        let n_out = act * pd;
+        let p = &self.params.values;
+        let tr = &mut self.trace;
+        let out = tr.spikes.last().expect("at least one layer");
+        let rate = &mut tr.rate[..rows * n_out];
+        rate.copy_from_slice(&out[..rows * n_out]);
+        for t in 1..t_steps {
+            rate.iter_mut()
+                .zip(&out[t * rows * n_out..(t + 1) * rows * n_out])
+                .for_each(|(r, &s)| *r += s);
+        }
+        // count / T exactly as snn-core divides, not count · (1/T).
+        let t_f = t_steps as f32;
+        rate.iter_mut().for_each(|r| *r /= t_f);
+        let (w, bias) = (&p[self.dec_w.clone()], &p[self.dec_b.clone()]);
+        for b in 0..rows {
+            for k in 0..act {
+                let mut z = 0.0f32;
+                for j in k * pd..(k + 1) * pd {
+                    z += w[j] * rate[b * n_out + j];
+                }
+                self.z[b * act + k] = z + bias[k];
+            }
+        }
+        let (z, tz, a) = (
+            &self.z[..rows * act],
+            &mut tr.tanh_z[..rows * act],
+            &mut self.action[..rows * act],
+        );
+        self.head.forward(z, tz, a);
+        &self.action[..rows * act]
+    }
+
+    /// Writes (not accumulates) the gradients of `Σ d_act · action` of the last forward pass into `params.grads`.
+    pub fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
+        let tr = &self.trace;
+        let rows = tr.rows;
+        let (t_steps, pe, pd, act) = (
+            self.config.timesteps,
+            self.config.enc_pop,
+            self.config.dec_pop,
+            self.act_dim,
+        );
+        assert_eq!(
+            d_act.len(),
+            rows * act,
+            "spiking actor: action-gradient length mismatch"
+        );
+        let n_out = act * pd;
+        let ParamBuf { values: p, grads } = &mut self.params;
+
+        let dz = &mut self.d_z[..rows * act];
+        self.head.backward(&tr.tanh_z[..rows * act], d_act, dz);
+        let w = &p[self.dec_w.clone()];
+        {
+            let gw = &mut grads[self.dec_w.clone()];
+            gw.fill(0.0);
+            for b in 0..rows {
+                for j in 0..n_out {
+                    gw[j] += dz[b * act + j / pd] * tr.rate[b * n_out + j];
+                }
+            }
+        }
+        {
+            let gb = &mut grads[self.dec_b.clone()];
+            gb.fill(0.0);
+            for b in 0..rows {
+                gb.iter_mut()
+                    .zip(&dz[b * act..(b + 1) * act])
+                    .for_each(|(g, &d)| *g += d);
+            }
+        }
+        // rate = Σ_t S_t / T, so every timestep's spike gets the same gradient.
+        let t_f = t_steps as f32;
+        let d_spk = &mut self.grad_a[..t_steps * rows * n_out];
+        for b in 0..rows {
+            for j in 0..n_out {
+                d_spk[b * n_out + j] = dz[b * act + j / pd] * w[j] / t_f;
+            }
+        }
+        for t in 1..t_steps {
+            let (first, rest) = d_spk.split_at_mut(rows * n_out);
+            rest[(t - 1) * rows * n_out..t * rows * n_out].copy_from_slice(first);
+        }
+
+        let (mut d_out, mut d_in) = (&mut self.grad_a, &mut self.grad_b);
+        for l in (0..self.layers.len()).rev() {
+            let layer = &self.layers[l];
+            let (n_in, n) = (layer.in_dim, layer.out_dim);
+            let width = rows * n;
+            let d_cur = &mut self.current[..t_steps * width];
+            bptt(
+                &self.dynamics,
+                &self.config,
+                t_steps,
+                width,
+                &tr.h[l][..t_steps * width],
+                &tr.spikes[l + 1][..t_steps * width],
+                tr.v_start.get(l).map(|v| &v[..t_steps * width]),
+                &d_out[..t_steps * width],
+                d_cur,
+            );
+            layer.backward_params(g, &tr.spikes[l][..t_steps * rows * n_in], d_cur, grads);
+            layer.backward_input(g, p, d_cur, &mut d_in[..t_steps * rows * n_in]);
+            std::mem::swap(&mut d_out, &mut d_in);
+        }
+
+        // Straight-through encoder spikes: ∂L/∂A = Σ_t ∂L/∂S_t (paper Eq. 15), then Eq. 16.
+        let n_enc = self.obs_dim * pe;
+        let d_s0 = &d_out[..t_steps * rows * n_enc];
+        let (mu, sigma) = (&p[self.enc_mu.clone()], &p[self.enc_sigma.clone()]);
+        // The layout allocates σ right after µ.
+        let (g_mu, g_sigma) = grads[self.enc_mu.start..self.enc_sigma.end].split_at_mut(n_enc);
+        g_mu.fill(0.0);
+        g_sigma.fill(0.0);
+        for b in 0..rows {
+            for n in 0..n_enc {
+                let mut d_a = 0.0f32;
+                for t in 0..t_steps {
+                    d_a += d_s0[t * rows * n_enc + b * n_enc + n];
+                }
+                let a = tr.stim[b * n_enc + n];
+                let dx = tr.x[b * self.obs_dim + n / pe] - mu[n];
+                let s2 = sigma[n] * sigma[n];
+                g_mu[n] += d_a * a * dx / s2;
+                g_sigma[n] += d_a * a * dx * dx / (s2 * sigma[n]);
+            }
+        }
+    }
+
+    /// Mean firing rate of each spiking layer in the last forward pass.
+    pub fn firing_rates(&self) -> Vec<f32> {
+        let rows = self.trace.rows;
+        let t = self.config.timesteps;
+        self.layers
+            .iter()
+            .enumerate()
+            .map(|(l, layer)| {
+                let s = &self.trace.spikes[l + 1][..t * rows * layer.out_dim];
+                if s.is_empty() {
+                    0.0
+                } else {
+                    s.iter().sum::<f32>() / s.len() as f32
+                }
+            })
+            .collect()
+    }
+
+    /// The actor as snn-core's model description (weights transposed to per-presynaptic rows).
+    pub fn to_model_spec(&self, action_low: &[f32], action_high: &[f32]) -> ModelSpec {
+        let p = &self.params.values;
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| {
+                let w = &p[l.weight.clone()];
+                let mut rows = vec![0.0f32; l.in_dim * l.out_dim];
+                for k in 0..l.out_dim {
+                    for j in 0..l.in_dim {
+                        rows[j * l.out_dim + k] = w[k * l.in_dim + j];
+                    }
+                }
+                LayerSpec {
+                    weights: rows,
+                    bias: p[l.bias.clone()].to_vec(),
+                }
+            })
+            .collect();
+        ModelSpec {
+            neuron: self.config.neuron,
+            timesteps: self.config.timesteps as u8,
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            enc_pop: self.config.enc_pop,
+            dec_pop: self.config.dec_pop,
+            enc_threshold: self.config.enc_threshold,
+            enc_mu: p[self.enc_mu.clone()].to_vec(),
+            enc_sigma: p[self.enc_sigma.clone()].to_vec(),
+            layers,
+            dec_w: p[self.dec_w.clone()].to_vec(),
+            dec_b: p[self.dec_b.clone()].to_vec(),
+            action_low: action_low.to_vec(),
+            action_high: action_high.to_vec(),
+        }
+    }
+
+    /// FLOPs of the matrix products of one forward pass over `rows` rows.
+    pub fn forward_flops(&self, rows: usize) -> u64 {
+        self.layers
+            .iter()
+            .map(|l| l.flops(rows * self.config.timesteps))
+            .sum()
+    }
+
+    /// FLOPs of the matrix products of one backward pass (weight and input gradients).
+    pub fn backward_flops(&self, rows: usize) -> u64 {
+        2 * self.forward_flops(rows)
+    }
+}
+
+/// BPTT through one layer's neuron recurrence: from ∂L/∂S_t to ∂L/∂I_t for every t.
+///
+/// Derivatives of the reference formulation (state kept before reset):
+/// LIF `H_t = λ·H_{t−1}·(1 − S_{t−1}) + I_t`; CLIF adds `C_t = α·C_{t−1} + I_t`;
+/// DN `V'_t = V_{t−1}(1 − S_{t−1}) + r·S_{t−1}`, `U'_t = U_{t−1} + θs·S_{t−1}`,
+/// `V_t = V'_t² − U'_t + C_t`, `U_t = (1 + θu)·U'_t + θv·V'_t`. S need not be binary, so the
+/// same code differentiates a network whose Heaviside is replaced by a clamp (the gradient check).
+#[allow(clippy::too_many_arguments)]
+pub fn bptt(
+    d: &Dynamics<f32>,
+    cfg: &SpikingConfig,
+    t_steps: usize,
+    width: usize,
+    h: &[f32],
+    s: &[f32],
+    v_start: Option<&[f32]>,
+    d_s: &[f32],
+    d_i: &mut [f32],
+) {
+    let through = cfg.reset_grad == ResetGrad::Through;
+    let sg = cfg.surrogate;
+    let vth = d.v_th;
+    let rev = (0..t_steps).rev();
+    match d.kind {
+        NeuronKind::Lif | NeuronKind::Clif => {
+            let (lam, alpha) = (d.v_decay, d.i_decay);
+            let clif = d.kind == NeuronKind::Clif;
+            for k in 0..width {
+                let (mut gh_next, mut gc_next) = (0.0f32, 0.0f32);
+                for t in rev.clone() {
+                    let i = t * width + k;
+                    let (h, s) = (h[i], s[i]);
+                    let gs = d_s[i] + if through { -lam * h * gh_next } else { 0.0 };
+                    let gh = gs * sg.grad(h, vth) + gh_next * lam * (1.0 - s);
+                    gh_next = gh;
+                    if clif {
+                        let gc = gh + alpha * gc_next;
+                        gc_next = gc;
+                        d_i[i] = gc;
+                    } else {
+                        d_i[i] = gh;
+                    }
+                }
+            }
+        }
+        NeuronKind::Dn => {
+            let vs = v_start.expect("DN layers record V at the start of each step");
+            let (alpha, r, th_s, th_v, th_u) =
+                (d.i_decay, d.v_reset, d.theta_s, d.theta_v, d.theta_u);
+            for k in 0..width {
+                let (mut gvp_next, mut gup_next, mut gc_next) = (0.0f32, 0.0f32, 0.0f32);
+                for t in rev.clone() {
+                    let i = t * width + k;
+                    let (v, s, vp) = (h[i], s[i], vs[i]);
+                    let gs = d_s[i]
+                        + if through {
+                            gvp_next * (r - v) + gup_next * th_s
+                        } else {
+                            0.0
+                        };
+                    let gv = gs * sg.grad(v, vth) + gvp_next * (1.0 - s);
+                    let gu = gup_next;
+                    let gc = gv + alpha * gc_next;
+                    d_i[i] = gc;
+                    gvp_next = gv * 2.0 * vp + gu * th_v;
+                    gup_next = -gv + gu * (1.0 + th_u);
+                    gc_next = gc;
+                }
+            }
+        }
+    }
+}
