@@ -75,7 +75,18 @@ install_qemu() {
         || fail "apt-get install qemu-system-arm failed"
 }
 
+build_firmware() {
+    local elf="$root/firmware/target/thumbv7em-none-eabihf/release/hil-firmware"
+    command -v cargo >/dev/null || fail "cargo is needed to build the firmware"
+    # cargo rebuilds only what changed; SNN_MODEL is cleared so the ELF embeds the golden lif_i16 the tests expect.
+    step "building the firmware (firmware/, release, embedded model snn-core/tests/golden/lif_i16.snn)"
+    (cd "$root/firmware" && env -u SNN_MODEL cargo build --release --quiet) \
+        || fail "the firmware did not build (cd firmware && cargo build --release)"
+    [[ -f "$elf" ]] || fail "the firmware build produced no $elf"
+}
+
 install_mujoco
 install_targets
 install_qemu
+build_firmware
 step "done"

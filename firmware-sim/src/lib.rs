@@ -1,1 +1,16 @@
 //! Hardware-in-the-loop simulation of an exported spiking actor.
+//!
+//! A [`Controller`] is what the plant talks to: [`HostMcu`] runs snn-core's fixed-point path in
+//! this process, [`QemuMcu`] runs the real Cortex-M4F firmware (`firmware/`) under QEMU and talks
+//! to it over the hil-link protocol on two FIFOs. Both answer the same requests with the same
+//! bits; only the cost they report differs (host nanoseconds vs guest instructions).
+
+pub mod bench;
+pub mod controller;
+pub mod footprint;
+pub mod host;
+pub mod qemu;
+
+pub use controller::{Controller, ControllerError, Cost, Inference};
+pub use host::HostMcu;
+pub use qemu::{LinkStats, QemuConfig, QemuMcu};

@@ -1,0 +1,195 @@
+//! Instructions per inference on QEMU Cortex-M4 for task-shaped random models.
+//!
+//! Models follow snn-core's test recipe (PyTorch-default initialisation with gain 2, positive
+//! bias offset, reference encoder), which gives trained-actor-like firing of 15–35 %. Each
+//! configuration is uploaded to one firmware instance and run on the same random observations
+//! on both kernels; every QEMU result is checked bit for bit against [`HostMcu`].
+
+use crate::controller::{Controller, ControllerError, Cost};
+use crate::host::HostMcu;
+use crate::qemu::{QemuConfig, QemuMcu};
+use hil_link::KernelChoice;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use snn_core::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
+use snn_core::{LayerSpec, ModelSpec, NeuronKind, NeuronParams, Q16, WeightFormat};
+
+/// A task's observation and action dimensions.
+#[derive(Clone, Copy, Debug)]
+pub struct Shape {
+    /// Task name.
+    pub name: &'static str,
+    /// Observation dimension.
+    pub obs: usize,
+    /// Action dimension.
+    pub act: usize,
+}
+
+/// Hopper-v4: 11 observations, 3 actions.
+pub const HOPPER: Shape = Shape {
+    name: "Hopper",
+    obs: 11,
+    act: 3,
+};
+/// Ant-v4 (without contact forces): 27 observations, 8 actions.
+pub const ANT: Shape = Shape {
+    name: "Ant",
+    obs: 27,
+    act: 8,
+};
+/// Hidden widths of the benchmarked actors.
+pub const HIDDEN: [usize; 2] = [256, 256];
+/// Neurons per observation / action dimension.
+const POP: usize = 10;
+
+/// A random LIF actor of `shape` with two hidden layers of 256, T = 5.
+pub fn random_spec(seed: u64, shape: Shape) -> ModelSpec {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let gain = 2.0f32;
+    let mut widths = vec![shape.obs * POP];
+    widths.extend_from_slice(&HIDDEN);
+    widths.push(shape.act * POP);
+    let layers = widths
+        .windows(2)
+        .map(|w| {
+            let (i, o) = (w[0], w[1]);
+            let bound = gain / (i as f32).sqrt();
+            LayerSpec {
+                weights: (0..i * o)
+                    .map(|_| rng.random_range(-bound..bound))
+                    .collect(),
+                bias: (0..o)
+                    .map(|_| rng.random_range(-bound..bound) + 0.15)
+                    .collect(),
+            }
+        })
+        .collect();
+    let dec_bound = 1.0 / (POP as f32).sqrt();
+    ModelSpec {
+        neuron: NeuronParams::reference(NeuronKind::Lif),
+        timesteps: 5,
+        obs_dim: shape.obs,
+        act_dim: shape.act,
+        enc_pop: POP,
+        dec_pop: POP,
+        enc_threshold: REFERENCE_THRESHOLD,
+        enc_mu: (0..shape.obs * POP)
+            .map(|k| reference_mean(k % POP, POP) + rng.random_range(-0.05..0.05))
+            .collect(),
+        enc_sigma: (0..shape.obs * POP)
+            .map(|_| REFERENCE_SIGMA * rng.random_range(0.8..1.2))
+            .collect(),
+        layers,
+        dec_w: (0..shape.act * POP)
+            .map(|_| rng.random_range(-dec_bound..dec_bound) * 3.0)
+            .collect(),
+        dec_b: (0..shape.act)
+            .map(|_| rng.random_range(-dec_bound..dec_bound))
+            .collect(),
+        action_low: vec![-1.0; shape.act],
+        action_high: vec![1.0; shape.act],
+    }
+}
+
+/// Observations in the range MuJoCo tasks produce, as Q15.16 bits.
+pub fn random_obs(rng: &mut ChaCha8Rng, n: usize) -> Vec<i32> {
+    (0..n)
+        .map(|_| {
+            let x = rng.random_range(-1.0f32..1.0) * rng.random_range(0.0f32..3.0);
+            Q16::from_num(x).to_bits()
+        })
+        .collect()
+}
+
+/// One row of the benchmark table.
+#[derive(Clone, Debug)]
+pub struct Row {
+    /// Task shape.
+    pub shape: Shape,
+    /// Weight format.
+    pub format: WeightFormat,
+    /// Kernel.
+    pub kernel: KernelChoice,
+    /// Model file size in bytes.
+    pub model_bytes: usize,
+    /// Median guest instructions per inference.
+    pub median_insns: u64,
+    /// Smallest and largest.
+    pub range: (u64, u64),
+    /// Mean firing rate of the spiking layers.
+    pub firing: f32,
+    /// Mean synaptic operations per inference.
+    pub sops: u64,
+}
+
+/// Why the benchmark stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A controller failed.
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    /// The model writer refused the random model.
+    #[error("model writer: {0}")]
+    Model(snn_core::ModelError),
+    /// QEMU and the host disagree.
+    #[error("{0}: QEMU and host results differ")]
+    Mismatch(String),
+}
+
+/// Runs `samples` observations per configuration on QEMU (one instance for everything).
+pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, BenchError> {
+    let mut qemu = QemuMcu::start(config)?;
+    let mut rows = Vec::new();
+    for shape in [HOPPER, ANT] {
+        for format in [WeightFormat::I16, WeightFormat::I8] {
+            let bytes = random_spec(seed, shape)
+                .to_bytes(format)
+                .map_err(BenchError::Model)?;
+            qemu.load_model(&bytes)?;
+            let mut host = HostMcu::new(&bytes);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
+            let obs: Vec<Vec<i32>> = (0..samples)
+                .map(|_| random_obs(&mut rng, shape.obs))
+                .collect();
+            for kernel in [KernelChoice::Dense, KernelChoice::Event] {
+                let mut insns = Vec::new();
+                let (mut fired, mut slots, mut sops) = (0u64, 0u64, 0u64);
+                for o in &obs {
+                    let got = qemu.bench(o, kernel)?;
+                    let want = host.bench(o, kernel)?;
+                    if (&got.action_bits, &got.spikes, &got.output_counts)
+                        != (&want.action_bits, &want.spikes, &want.output_counts)
+                    {
+                        return Err(BenchError::Mismatch(format!(
+                            "{} {format:?} {kernel:?}",
+                            shape.name
+                        )));
+                    }
+                    if let Cost::Instructions(n) = got.cost {
+                        insns.push(n);
+                    }
+                    let layer_neurons: u64 =
+                        HIDDEN.iter().sum::<usize>() as u64 + (shape.act * POP) as u64;
+                    fired += got.spikes[1..].iter().map(|&s| s as u64).sum::<u64>();
+                    slots += layer_neurons * 5;
+                    sops += got.sops;
+                }
+                insns.sort_unstable();
+                rows.push(Row {
+                    shape,
+                    format,
+                    kernel,
+                    model_bytes: bytes.len(),
+                    median_insns: insns.get(insns.len() / 2).copied().unwrap_or(0),
+                    range: (
+                        insns.first().copied().unwrap_or(0),
+                        insns.last().copied().unwrap_or(0),
+                    ),
+                    firing: fired as f32 / slots.max(1) as f32,
+                    sops: sops / samples.max(1) as u64,
+                });
+            }
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,18 @@
+//! The byte link between a hardware-in-the-loop host and the actor firmware.
+//!
+//! Every message is one frame: `COBS(body) ‖ COBS(crc32_le(COBS(body))) ‖ 0x00`, where
+//! `body = seq (u16 LE) ‖ postcard(message)`. The CRC-32 covers the exact bytes on the wire, so
+//! a frame with any one byte changed, or with an error burst of up to 32 bits in its body, is
+//! rejected deterministically, not just with probability 1 − 2⁻³². The host sends [`Request`]s, the firmware answers each with exactly one
+//! [`Response`] carrying the same sequence number. See [`frame`] for the layout and [`msg`] for the
+//! messages; [`adc`] holds the integer ADC mapping both sides share.
+#![no_std]
+
+pub mod adc;
+pub mod deploy;
+pub mod frame;
+pub mod msg;
+
+pub use deploy::{ControllerWorkspace, WORKSPACE_STATE, WORKSPACE_WIDTH, load_model, model_crc};
+pub use frame::{FrameError, FrameReader, MAX_FRAME, MAX_RAW, Scanned, decode, encode};
+pub use msg::*;
