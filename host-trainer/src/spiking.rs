@@ -18,7 +18,8 @@ use snn_core::{LayerSpec, ModelSpec};
 use std::ops::Range;
 
 /// Whether gradients flow through the reset multiplier (1 − S_{t−1}).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ResetGrad {
     /// Through the reset, as PyTorch autograd does in the reference code (the default).
     Through,
@@ -128,6 +129,8 @@ pub struct SpikingActor {
     dec_b: Range<usize>,
     head: TanhScale,
     trace: Trace,
+    threads: usize,
+    w_t: Vec<Vec<f32>>,
     current: Vec<f32>,
     grad_a: Vec<f32>,
     grad_b: Vec<f32>,
@@ -206,6 +209,8 @@ impl SpikingActor {
             dec_b,
             head: bounds,
             trace,
+            threads: 1,
+            w_t: widths.windows(2).map(|w| vec![0.0; w[0] * w[1]]).collect(),
             current: vec![0.0; t * max_rows * widest],
             grad_a: vec![0.0; t * max_rows * widest],
             grad_b: vec![0.0; t * max_rows * widest],
@@ -213,6 +218,11 @@ impl SpikingActor {
             action: vec![0.0; max_rows * act_dim],
             d_z: vec![0.0; max_rows * act_dim],
         })
+    }
+
+    /// Threads the spike-driven products may use (1 by default).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
     }
 
     /// Observation dimension.
@@ -256,7 +266,7 @@ impl SpikingActor {
     }
 
     /// Actions (`rows × act_dim`) for a batch of observations (`rows × obs_dim`).
-    pub fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
+    pub fn forward(&mut self, obs: &[f32]) -> &[f32] {
         assert_eq!(
             obs.len() % self.obs_dim,
             0,
@@ -298,7 +308,9 @@ impl SpikingActor {
         for (l, layer) in self.layers.iter().enumerate() {
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let cur = &mut self.current[..t_steps * rows * n];
-            layer.forward(g, p, &tr.spikes[l][..t_steps * rows * n_in], cur);
+            let w_t = &mut self.w_t[l];
+            transpose(&p[layer.weight.clone()], n, n_in, w_t);
+            spike_forward(&tr.spikes[l][..t_steps * rows * n_in], n_in, w_t, &p[layer.bias.clone()], cur, self.threads);
             let spikes = &mut tr.spikes[l + 1][..t_steps * rows * n];
             let h = &mut tr.h[l][..t_steps * rows * n];
             let width = rows * n;
@@ -446,7 +458,14 @@ impl SpikingActor {
                 &d_out[..t_steps * width],
                 d_cur,
             );
-            layer.backward_params(g, &tr.spikes[l][..t_steps * rows * n_in], d_cur, grads);
+            let gw_t = &mut self.w_t[l];
+            spike_weight_grad(&tr.spikes[l][..t_steps * rows * n_in], n_in, d_cur, gw_t, self.threads);
+            transpose(gw_t, n_in, n, &mut grads[layer.weight.clone()]);
+            let gb = &mut grads[layer.bias.clone()];
+            gb.fill(0.0);
+            for row in d_cur.chunks_exact(n) {
+                gb.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
+            }
             layer.backward_input(g, p, d_cur, &mut d_in[..t_steps * rows * n_in]);
             std::mem::swap(&mut d_out, &mut d_in);
         }
@@ -541,6 +560,99 @@ impl SpikingActor {
     /// FLOPs of the matrix products of one backward pass (weight and input gradients).
     pub fn backward_flops(&self, rows: usize) -> u64 {
         2 * self.forward_flops(rows)
+    }
+}
+
+/// `dst (cols × rows) = srcᵀ` for a row-major `src (rows × cols)`.
+fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    const B: usize = 32;
+    for r0 in (0..rows).step_by(B) {
+        for c0 in (0..cols).step_by(B) {
+            for r in r0..(r0 + B).min(rows) {
+                for c in c0..(c0 + B).min(cols) {
+                    dst[c * rows + r] = src[r * cols + c];
+                }
+            }
+        }
+    }
+}
+
+/// Splits `rows` rows of two row-major buffers into `threads` contiguous parts run in parallel.
+fn par_rows<F>(a: &[f32], a_width: usize, b: &mut [f32], b_width: usize, threads: usize, f: &F)
+where
+    F: Fn(&[f32], &mut [f32]) + Sync,
+{
+    let rows = b.len() / b_width.max(1);
+    if threads <= 1 || rows < 2 {
+        return f(a, b);
+    }
+    let half = rows / 2;
+    let (a1, a2) = a.split_at(half * a_width);
+    let (b1, b2) = b.split_at_mut(half * b_width);
+    rayon::join(|| par_rows(a1, a_width, b1, b_width, threads / 2, f), || par_rows(a2, a_width, b2, b_width, threads - threads / 2, f));
+}
+
+/// `I = b + S·Wᵀ` for binary spikes S: each row adds the rows of `Wᵀ` of its active inputs.
+///
+/// The sum runs from zero in input order and the bias is added last, as snn-core's event kernel
+/// does, so the trainer's currents equal the deployed f32 actor's bit for bit.
+fn spike_forward(s: &[f32], n_in: usize, w_t: &[f32], bias: &[f32], out: &mut [f32], threads: usize) {
+    let n_out = bias.len();
+    par_rows(s, n_in, out, n_out, threads, &|s, out| {
+        for (srow, orow) in s.chunks_exact(n_in).zip(out.chunks_exact_mut(n_out)) {
+            orow.fill(0.0);
+            for (j, &x) in srow.iter().enumerate() {
+                if x != 0.0 {
+                    debug_assert_eq!(x, 1.0, "spike_forward needs binary spikes");
+                    add_assign(orow, &w_t[j * n_out..(j + 1) * n_out]);
+                }
+            }
+            orow.iter_mut().zip(bias).for_each(|(o, &b)| *o = b + *o);
+        }
+    });
+}
+
+/// `acc += x` elementwise, with AVX2 where the CPU has it (the build targets baseline x86-64).
+#[inline]
+fn add_assign(acc: &mut [f32], x: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { add_assign_avx2(acc, x) };
+        }
+    }
+    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += b);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn add_assign_avx2(acc: &mut [f32], x: &[f32]) {
+    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += b);
+}
+
+/// `dWᵀ = Sᵀ·dI` for binary S (rows × n_in) and dI (rows × n_out), into `g_t` (n_in × n_out).
+///
+/// Threads split the inputs j, so each owns a contiguous block of rows of `g_t`.
+fn spike_weight_grad(s: &[f32], n_in: usize, d_i: &[f32], g_t: &mut [f32], threads: usize) {
+    let n_out = g_t.len() / n_in;
+    let block = |j0: usize, g: &mut [f32]| {
+        g.fill(0.0);
+        let j1 = j0 + g.len() / n_out;
+        for (srow, drow) in s.chunks_exact(n_in).zip(d_i.chunks_exact(n_out)) {
+            for (j, &x) in srow[j0..j1].iter().enumerate() {
+                if x != 0.0 {
+                    add_assign(&mut g[j * n_out..(j + 1) * n_out], drow);
+                }
+            }
+        }
+    };
+    if threads <= 1 || n_in < 2 {
+        block(0, g_t);
+    } else {
+        let half = n_in / 2;
+        let (lo, hi) = g_t.split_at_mut(half * n_out);
+        rayon::join(|| block(0, lo), || block(half, hi));
     }
 }
 

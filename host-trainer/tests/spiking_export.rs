@@ -63,7 +63,7 @@ fn exported_actor_runs_identically_in_snn_core_f32() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 5);
         let obs = observations(6);
-        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
+        let actions = a.forward(&obs).to_vec();
         let rates = a.firing_rates();
         assert!(
             rates.iter().all(|&r| r > 0.05 && r < 0.6),
@@ -108,7 +108,7 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 8);
         let obs = observations(9);
-        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
+        let actions = a.forward(&obs).to_vec();
         let counts = trainer_counts(&a);
         let bytes = a
             .to_model_spec(&[-1.0; ACT], &[1.0; ACT])

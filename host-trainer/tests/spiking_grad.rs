@@ -198,7 +198,7 @@ fn check(cfg: SpikingConfig) -> f64 {
         .collect();
     let g = GemmKernel::SEQUENTIAL;
     let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-    actor.forward(&g, &obs32);
+    actor.forward(&obs32);
     let p64: Vec<f64> = actor.params.values.iter().map(|&x| x as f64).collect();
     let net = Net {
         actor: &actor,

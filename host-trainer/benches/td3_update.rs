@@ -1,0 +1,96 @@
+//! ms per TD3 update for PT-LIF (K = 3 and 1), vanilla LIF and ANN TD3, with FLOP counts.
+//!
+//! `cargo bench -p host-trainer --bench td3_update` (add `-- 1` for one thread only). Each update
+//! runs on a replay buffer of random transitions; times are medians over repeated updates.
+
+use host_trainer::nn::{MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
+use host_trainer::replay::ReplayBuffer;
+use host_trainer::spiking::{SpikingActor, SpikingConfig};
+use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use snn_core::NeuronKind;
+use std::time::Instant;
+
+const N: usize = 256;
+
+fn replay(obs: usize, act: usize, rng: &mut ChaCha8Rng) -> ReplayBuffer {
+    let mut rb = ReplayBuffer::new(10_000, obs, act);
+    for _ in 0..10_000 {
+        let o: Vec<f32> = (0..obs).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let a: Vec<f32> = (0..act).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let o2: Vec<f32> = o.iter().map(|x| x + rng.random_range(-0.1..0.1)).collect();
+        rb.push(&o, &a, rng.random_range(-1.0..1.0), &o2, rng.random_range(0.0..1.0) < 0.01);
+    }
+    rb
+}
+
+fn median_ms<A: Actor>(td3: &mut Td3<A>, rb: &ReplayBuffer, rng: &mut ChaCha8Rng, reps: usize) -> f64 {
+    for _ in 0..4 {
+        td3.train_step(rb, rng);
+    }
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t0 = Instant::now();
+            td3.train_step(rb, rng);
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+fn mlp_flops(sizes: &[usize], rows: usize) -> f64 {
+    sizes.windows(2).map(|w| 2.0 * (rows * w[0] * w[1]) as f64).sum()
+}
+
+fn main() {
+    let threads: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(2);
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
+    println!("threads: {threads}; batch {N}; peak ~{:.0} GFLOP/s", 46.7 * threads as f64);
+    println!("| shape | method | ms / update | GFLOP / update | GFLOP/s |");
+    println!("|---|---|---|---|---|");
+    for (name, obs, act) in [("Hopper", 11usize, 3usize), ("Ant", 27, 8)] {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let rb = replay(obs, act, &mut rng);
+        let (low, high) = (vec![-1.0f32; act], vec![1.0f32; act]);
+        let bounds = TanhScale::from_bounds(&low, &high).unwrap();
+        let critic = || TwinCritic::new(obs, act, &TD3_HIDDEN, N, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let snn = || {
+            SpikingActor::new(obs, bounds.clone(), SpikingConfig::reference(NeuronKind::Lif), N, &mut ChaCha8Rng::seed_from_u64(2))
+                .unwrap()
+        };
+        // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
+        // critic forward; actor and proxy as below; the actor step counts half (d = 2).
+        let critic_sizes = [obs + act, 256, 256, 1];
+        let critic_f = 2.0 * 3.0 * mlp_flops(&critic_sizes, N) + 2.0 * mlp_flops(&critic_sizes, N);
+        let s = snn();
+        let snn_fwd = s.forward_flops(N) as f64;
+        let snn_step = snn_fwd + s.backward_flops(N) as f64 + 3.0 * mlp_flops(&critic_sizes, N);
+        let proxy_sizes = [obs, PROXY_HIDDEN[0], PROXY_HIDDEN[1], act];
+        let proxy_step = 3.0 * mlp_flops(&proxy_sizes, N);
+        let ann_sizes = [obs, 256, 256, act];
+        for k in [3usize, 1] {
+            let proxy = MlpActor::new(obs, &PROXY_HIDDEN, bounds.clone(), N, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+            let target = Target::Proxy(Box::new(Proxy::new(proxy, 1e-3, k, ProxyLoss::Mean)));
+            let mut td3 = Td3::new(snn(), 3e-4, critic(), 3e-4, target, Hyper::default(), &low, &high, obs, threads);
+            let ms = median_ms(&mut td3, &rb, &mut rng, 20);
+            let flops = k as f64 * (snn_fwd + proxy_step) + mlp_flops(&proxy_sizes, N) + critic_f + 0.5 * snn_step;
+            println!("| {name} | PT-LIF K={k} | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+        }
+        {
+            let target = Target::Polyak(snn());
+            let mut td3 = Td3::new(snn(), 3e-4, critic(), 3e-4, target, Hyper::default(), &low, &high, obs, threads);
+            let ms = median_ms(&mut td3, &rb, &mut rng, 20);
+            let flops = snn_fwd + critic_f + 0.5 * snn_step;
+            println!("| {name} | vanilla LIF | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+        }
+        {
+            let ann = || MlpActor::new(obs, &TD3_HIDDEN, bounds.clone(), N, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+            let mut td3 = Td3::new(ann(), 3e-4, critic(), 3e-4, Target::Polyak(ann()), Hyper::default(), &low, &high, obs, threads);
+            let ms = median_ms(&mut td3, &rb, &mut rng, 40);
+            let flops = mlp_flops(&ann_sizes, N) + critic_f + 0.5 * (3.0 * mlp_flops(&ann_sizes, N) + 3.0 * mlp_flops(&critic_sizes, N));
+            println!("| {name} | ANN TD3 | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+        }
+    }
+}

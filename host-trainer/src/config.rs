@@ -1,0 +1,181 @@
+//! The training configuration: every hyper-parameter, with the paper's defaults per neuron kind.
+
+use crate::spiking::ResetGrad;
+use crate::td3::{Hyper, ProxyLoss};
+use serde::{Deserialize, Serialize};
+use snn_core::neuron::DnThetaUSign;
+use snn_core::NeuronKind;
+use std::path::PathBuf;
+
+/// The actor network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorKind {
+    /// Spiking actor with LIF neurons.
+    Lif,
+    /// Spiking actor with current-based LIF neurons.
+    Clif,
+    /// Spiking actor with dynamic neurons.
+    Dn,
+    /// TD3's ANN actor.
+    Ann,
+}
+
+impl ActorKind {
+    /// The neuron kind of a spiking actor, `None` for the ANN.
+    pub fn neuron(self) -> Option<NeuronKind> {
+        match self {
+            ActorKind::Lif => Some(NeuronKind::Lif),
+            ActorKind::Clif => Some(NeuronKind::Clif),
+            ActorKind::Dn => Some(NeuronKind::Dn),
+            ActorKind::Ann => None,
+        }
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ActorKind::Lif => "lif",
+            ActorKind::Clif => "clif",
+            ActorKind::Dn => "dn",
+            ActorKind::Ann => "ann",
+        }
+    }
+}
+
+/// Where the critic's target action comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetKind {
+    /// The proxy network (Proxy Target).
+    Proxy,
+    /// A Polyak-averaged copy of the actor (TD3 / vanilla SNN).
+    Polyak,
+}
+
+/// Everything that determines a training run; written resolved into the run folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Gymnasium task id.
+    pub env: String,
+    /// Actor network.
+    pub actor: ActorKind,
+    /// Target strategy.
+    pub target: TargetKind,
+    /// Seed of everything random in the run.
+    pub seed: u64,
+    /// Training steps after the random start steps (one update per env step).
+    pub steps: u64,
+    /// Env steps with uniformly random actions before training starts.
+    pub start_steps: u64,
+    /// Evaluate every this many env steps (and at step 0).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Exploration noise σ as a fraction of the action half-range.
+    pub expl_noise: f32,
+    /// Replay buffer capacity.
+    pub replay_size: usize,
+    /// TD3 hyper-parameters.
+    pub td3: Hyper,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<usize>,
+    /// ANN actor hidden widths.
+    pub ann_hidden: Vec<usize>,
+    /// Proxy learning rate.
+    pub proxy_lr: f32,
+    /// Proxy Adam steps per training step (K).
+    pub proxy_iters: usize,
+    /// Proxy hidden widths.
+    pub proxy_hidden: Vec<usize>,
+    /// Proxy loss reduction.
+    pub proxy_loss: ProxyLoss,
+    /// Spiking actor hidden widths.
+    pub snn_hidden: Vec<usize>,
+    /// Spiking timesteps T.
+    pub timesteps: usize,
+    /// Encoder neurons per observation dimension.
+    pub enc_pop: usize,
+    /// Output neurons per action dimension.
+    pub dec_pop: usize,
+    /// DN θu sign convention.
+    pub dn_theta_u_sign: DnThetaUSign,
+    /// Gradient through the reset term.
+    pub reset_grad: ResetGrad,
+    /// Threads for the updates.
+    pub threads: usize,
+    /// Write metrics every this many env steps.
+    pub log_every: u64,
+    /// Checkpoint at the first episode end after every this many env steps.
+    pub checkpoint_every: u64,
+    /// Run folder.
+    pub out: PathBuf,
+}
+
+impl TrainConfig {
+    /// The paper's settings (Tables 5-7, authors' code) for an env, actor and target.
+    pub fn paper(env: &str, actor: ActorKind, target: TargetKind) -> Self {
+        // Table 5: proxy (512,512) with lr 1e-3 for LIF; CLIF (800,600) except on IDP, lr 3e-3; DN lr 3e-3.
+        let (proxy_hidden, proxy_lr) = match actor {
+            ActorKind::Clif if !env.starts_with("InvertedDoublePendulum") => (vec![800, 600], 3e-3),
+            ActorKind::Clif | ActorKind::Dn => (vec![512, 512], 3e-3),
+            ActorKind::Lif | ActorKind::Ann => (vec![512, 512], 1e-3),
+        };
+        // sfujim's run_experiments.sh starts the pendulums after 1000 random steps.
+        let start_steps = if env.starts_with("InvertedDoublePendulum") { 1_000 } else { 25_000 };
+        TrainConfig {
+            env: env.to_string(),
+            actor,
+            target,
+            seed: 0,
+            steps: 1_000_000,
+            start_steps,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            expl_noise: 0.1,
+            replay_size: 1_000_000,
+            td3: Hyper::default(),
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            critic_hidden: vec![256, 256],
+            ann_hidden: vec![256, 256],
+            proxy_lr,
+            proxy_iters: 3,
+            proxy_hidden,
+            proxy_loss: ProxyLoss::Mean,
+            snn_hidden: vec![256, 256],
+            timesteps: 5,
+            enc_pop: 10,
+            dec_pop: 10,
+            dn_theta_u_sign: DnThetaUSign::Plus,
+            reset_grad: ResetGrad::Through,
+            threads: 2,
+            log_every: 1_000,
+            checkpoint_every: 50_000,
+            out: PathBuf::from(format!("runs/{}-{}-{}-s0", method_name(actor, target), short_env(env), 0)),
+        }
+    }
+
+    /// Short method name, e.g. `pt-lif`, `lif`, `ann`, `pn-ann`.
+    pub fn method(&self) -> String {
+        method_name(self.actor, self.target)
+    }
+}
+
+/// `pt-lif`, `lif` (vanilla), `ann` (TD3), `pn-ann` (proxy target on an ANN actor).
+pub fn method_name(actor: ActorKind, target: TargetKind) -> String {
+    match (actor, target) {
+        (ActorKind::Ann, TargetKind::Proxy) => "pn-ann".into(),
+        (a, TargetKind::Proxy) => format!("pt-{}", a.name()),
+        (a, TargetKind::Polyak) => a.name().into(),
+    }
+}
+
+fn short_env(env: &str) -> String {
+    env.trim_end_matches("-v4").to_lowercase()
+}

@@ -1,0 +1,336 @@
+//! TD3 with a pluggable target policy: a Polyak copy of the actor, or the proxy network.
+//!
+//! One [`Td3::train_step`] is sfujim/TD3's `train()` read top to bottom, with the target action
+//! supplied by a [`Target`] strategy. With [`Target::Proxy`] it is Algorithm 3 of the Proxy Target
+//! paper as the authors' code runs it: K proxy steps on fresh minibatches, then the critic and
+//! (every d-th call) the actor on the last of those minibatches; only the critics keep Polyak targets.
+
+use crate::nn::{Adam, Gemm, GemmKernel, MlpActor, ParamBuf, TanhScale, TwinCritic};
+use crate::replay::{Batch, ReplayBuffer};
+use crate::spiking::SpikingActor;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// An actor network TD3 can train: deterministic forward, backward from ∂L/∂a, flat parameters.
+pub trait Actor: Clone + Send {
+    /// Actions (`rows × act_dim`) for observations (`rows × obs_dim`).
+    fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32];
+    /// Parameter gradients of `Σ d_act · a` for the last forward pass.
+    fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]);
+    /// Parameters and gradients.
+    fn params(&self) -> &ParamBuf;
+    /// Mutable parameters and gradients.
+    fn params_mut(&mut self) -> &mut ParamBuf;
+    /// Mean firing rate per spiking layer in the last forward pass (empty for ANNs).
+    fn firing_rates(&self) -> Vec<f32>;
+    /// Threads for products the actor computes itself (those through a [`Gemm`] follow the kernel).
+    fn set_threads(&mut self, _threads: usize) {}
+}
+
+impl Actor for MlpActor {
+    fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
+        MlpActor::forward(self, g, obs)
+    }
+    fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
+        MlpActor::backward(self, g, d_act)
+    }
+    fn params(&self) -> &ParamBuf {
+        &self.params
+    }
+    fn params_mut(&mut self) -> &mut ParamBuf {
+        &mut self.params
+    }
+    fn firing_rates(&self) -> Vec<f32> {
+        Vec::new()
+    }
+}
+
+impl Actor for SpikingActor {
+    fn forward(&mut self, _: &dyn Gemm, obs: &[f32]) -> &[f32] {
+        SpikingActor::forward(self, obs)
+    }
+    fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
+        SpikingActor::backward(self, g, d_act)
+    }
+    fn params(&self) -> &ParamBuf {
+        &self.params
+    }
+    fn params_mut(&mut self) -> &mut ParamBuf {
+        &mut self.params
+    }
+    fn firing_rates(&self) -> Vec<f32> {
+        SpikingActor::firing_rates(self)
+    }
+    fn set_threads(&mut self, threads: usize) {
+        SpikingActor::set_threads(self, threads)
+    }
+}
+
+/// How the proxy's regression loss is reduced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProxyLoss {
+    /// Mean over batch × action dimensions, PyTorch's `F.mse_loss` in the authors' code (default).
+    Mean,
+    /// The paper's Eq. 8: per-sample squared norm, averaged over the batch (× act_dim vs `Mean`).
+    SumOverActions,
+}
+
+/// The proxy actor of Proxy Target with its optimiser.
+#[derive(Clone, Debug)]
+pub struct Proxy {
+    /// The continuous ReLU network that imitates the spiking actor.
+    pub net: MlpActor,
+    /// Its Adam state.
+    pub adam: Adam,
+    /// Adam steps per training step (K), each on a fresh minibatch.
+    pub iters: usize,
+    /// Loss reduction.
+    pub loss: ProxyLoss,
+    d_out: Vec<f32>,
+}
+
+impl Proxy {
+    /// A proxy with its own Adam at learning rate `lr`.
+    pub fn new(net: MlpActor, lr: f32, iters: usize, loss: ProxyLoss) -> Self {
+        let adam = Adam::new(net.params.len(), lr);
+        Proxy { net, adam, iters, loss, d_out: Vec::new() }
+    }
+
+    /// One Adam step of the proxy toward `target` actions on `obs`; returns the loss before the step.
+    fn step(&mut self, g: &dyn Gemm, obs: &[f32], target: &[f32]) -> f32 {
+        let rows = obs.len() / self.net.mlp().in_dim();
+        let pred = self.net.forward(g, obs);
+        let n = pred.len();
+        self.d_out.resize(n, 0.0);
+        // d/dpred of Σ(pred − y)² / denom.
+        let denom = match self.loss {
+            ProxyLoss::Mean => n as f32,
+            ProxyLoss::SumOverActions => rows as f32,
+        };
+        let mut sum = 0.0f64;
+        for ((d, &p), &y) in self.d_out.iter_mut().zip(pred).zip(target) {
+            let e = p - y;
+            sum += f64::from(e) * f64::from(e);
+            *d = 2.0 * e / denom;
+        }
+        self.net.backward(g, &self.d_out);
+        self.adam.step(&mut self.net.params);
+        (sum / f64::from(denom)) as f32
+    }
+}
+
+/// Where the critic's target action a' comes from.
+#[derive(Clone, Debug)]
+pub enum Target<A> {
+    /// A Polyak-averaged copy of the actor (TD3; the vanilla spiking baseline).
+    Polyak(A),
+    /// The proxy network (Proxy Target); it gets no Polyak update.
+    Proxy(Box<Proxy>),
+}
+
+/// TD3 hyper-parameters (sfujim/TD3 defaults).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Hyper {
+    /// Discount γ.
+    pub gamma: f32,
+    /// Polyak rate τ.
+    pub tau: f32,
+    /// Target policy smoothing noise σ̃, as a fraction of the action half-range.
+    pub policy_noise: f32,
+    /// Clip c of that noise, as a fraction of the half-range.
+    pub noise_clip: f32,
+    /// Actor and target update every `policy_freq` critic updates (d).
+    pub policy_freq: u64,
+    /// Minibatch size N.
+    pub batch_size: usize,
+}
+
+impl Default for Hyper {
+    fn default() -> Self {
+        Hyper { gamma: 0.99, tau: 0.005, policy_noise: 0.2, noise_clip: 0.5, policy_freq: 2, batch_size: 256 }
+    }
+}
+
+/// Losses of one training step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// MSE(Q1, y) + MSE(Q2, y).
+    pub critic_loss: f32,
+    /// −mean Q1(s, π(s)) when the actor was updated.
+    pub actor_loss: Option<f32>,
+    /// Proxy loss of the last proxy iteration, before its step (= MSE(proxy, actor) on that batch).
+    pub proxy_loss: Option<f32>,
+}
+
+/// Matrix kernels for the different product sizes of one step.
+#[derive(Clone, Copy, Debug)]
+pub struct Kernels {
+    /// Large products (spiking actor over T·B rows, proxy): split over the cores.
+    pub wide: GemmKernel,
+    /// Products inside `rayon::join` branches and small ones.
+    pub narrow: GemmKernel,
+}
+
+impl Kernels {
+    /// Kernels for `threads` cores (the twin critics then run one per core).
+    pub fn for_threads(threads: usize) -> Self {
+        let wide = if threads > 1 { GemmKernel::rayon(threads) } else { GemmKernel::SEQUENTIAL };
+        Kernels { wide, narrow: GemmKernel::SEQUENTIAL }
+    }
+}
+
+/// The learner: actor, twin critics with Polyak targets, optimisers and the target strategy.
+#[derive(Clone, Debug)]
+pub struct Td3<A: Actor> {
+    /// The online actor.
+    pub actor: A,
+    /// The actor's optimiser.
+    pub actor_adam: Adam,
+    /// Online critics.
+    pub critic: TwinCritic,
+    /// Polyak-averaged critics.
+    pub critic_target: TwinCritic,
+    /// The critics' optimiser.
+    pub critic_adam: Adam,
+    /// Target action strategy.
+    pub target: Target<A>,
+    /// Hyper-parameters.
+    pub hyper: Hyper,
+    /// Training steps taken (sfujim's `total_it`).
+    pub total_it: u64,
+    bounds: TanhScale,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    kernels: Kernels,
+    batch: Batch,
+    next_action: Vec<f32>,
+    y: Vec<f32>,
+    snn_out: Vec<f32>,
+}
+
+impl<A: Actor> Td3<A> {
+    /// A learner around freshly built networks; `target` is built by the caller from the actor.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        mut actor: A,
+        actor_lr: f32,
+        mut critic: TwinCritic,
+        critic_lr: f32,
+        mut target: Target<A>,
+        hyper: Hyper,
+        low: &[f32],
+        high: &[f32],
+        obs_dim: usize,
+        threads: usize,
+    ) -> Self {
+        critic.set_concurrent(threads > 1);
+        actor.set_threads(threads);
+        if let Target::Polyak(t) = &mut target {
+            t.set_threads(threads);
+        }
+        let actor_adam = Adam::new(actor.params().len(), actor_lr);
+        let critic_adam = Adam::new(critic.params.len(), critic_lr);
+        let act_dim = low.len();
+        let n = hyper.batch_size;
+        Td3 {
+            actor,
+            actor_adam,
+            critic_target: critic.clone(),
+            critic,
+            critic_adam,
+            target,
+            hyper,
+            total_it: 0,
+            bounds: TanhScale::from_bounds(low, high).expect("env bounds are valid"),
+            low: low.to_vec(),
+            high: high.to_vec(),
+            kernels: Kernels::for_threads(threads),
+            batch: Batch::new(n, obs_dim, act_dim),
+            next_action: vec![0.0; n * act_dim],
+            y: vec![0.0; n],
+            snn_out: vec![0.0; n * act_dim],
+        }
+    }
+
+    /// Half-ranges of the action bounds (sfujim's `max_action` for symmetric bounds).
+    pub fn max_action(&self) -> &[f32] {
+        self.bounds.scale()
+    }
+
+    /// One gradient iteration of TD3 (or PT-TD3) on minibatches drawn from `replay`.
+    pub fn train_step<R: Rng + ?Sized>(&mut self, replay: &ReplayBuffer, rng: &mut R) -> StepStats {
+        self.total_it += 1;
+        let k = self.kernels;
+        let act_dim = self.low.len();
+        let mut stats = StepStats::default();
+
+        // PT step 1: K proxy iterations toward the online actor, each on a fresh minibatch.
+        // The critic and actor then reuse the last of those minibatches.
+        match &mut self.target {
+            Target::Proxy(proxy) => {
+                for _ in 0..proxy.iters.max(1) {
+                    replay.sample(rng, &mut self.batch);
+                    let out = self.actor.forward(&k.wide, &self.batch.obs);
+                    self.snn_out.copy_from_slice(out);
+                    stats.proxy_loss = Some(proxy.step(&k.wide, &self.batch.obs, &self.snn_out));
+                }
+            }
+            Target::Polyak(_) => replay.sample(rng, &mut self.batch),
+        }
+
+        // Target action with clipped smoothing noise: a' = clip(π'(s') + clip(ε, −c, c), bounds).
+        let next = match &mut self.target {
+            Target::Proxy(proxy) => proxy.net.forward(&k.wide, &self.batch.next_obs),
+            Target::Polyak(actor_target) => actor_target.forward(&k.wide, &self.batch.next_obs),
+        };
+        self.next_action.copy_from_slice(next);
+        let (sigma, clip) = (self.hyper.policy_noise, self.hyper.noise_clip);
+        for (i, a) in self.next_action.iter_mut().enumerate() {
+            let d = i % act_dim;
+            let m = self.bounds.scale()[d];
+            let eps: f32 = StandardNormal.sample(rng);
+            let noise = (eps * sigma * m).clamp(-clip * m, clip * m);
+            *a = (*a + noise).clamp(self.low[d], self.high[d]);
+        }
+
+        // y = r + not_done · γ · min(Q1', Q2')(s', a').
+        let q_next = self.critic_target.min_q(&k.narrow, &self.batch.next_obs, &self.next_action);
+        for (((y, &r), &nd), &q) in self.y.iter_mut().zip(&self.batch.reward).zip(&self.batch.not_done).zip(q_next) {
+            *y = r + nd * self.hyper.gamma * q;
+        }
+        stats.critic_loss = self.critic.loss_backward(&k.narrow, &self.batch.obs, &self.batch.action, &self.y);
+        self.critic_adam.step(&mut self.critic.params);
+
+        // Delayed actor update and Polyak targets.
+        if self.total_it % self.hyper.policy_freq == 0 {
+            let a = self.actor.forward(&k.wide, &self.batch.obs);
+            let (loss, d_act) = self.critic.actor_loss_grad(&k.narrow, &self.batch.obs, a);
+            stats.actor_loss = Some(loss);
+            self.actor.backward(&k.wide, d_act);
+            self.actor_adam.step(self.actor.params_mut());
+            let tau = self.hyper.tau;
+            self.critic_target.params.polyak_from(&self.critic.params, tau);
+            if let Target::Polyak(actor_target) = &mut self.target {
+                actor_target.params_mut().polyak_from(self.actor.params(), tau);
+            }
+        }
+        stats
+    }
+
+    /// MSE between the target policy's and the online actor's actions on the last batch (Fig. 2(d)).
+    pub fn target_gap(&mut self) -> f32 {
+        let k = self.kernels;
+        let online = self.actor.forward(&k.wide, &self.batch.obs).to_vec();
+        let target = match &mut self.target {
+            Target::Proxy(proxy) => proxy.net.forward(&k.wide, &self.batch.obs),
+            Target::Polyak(actor_target) => actor_target.forward(&k.wide, &self.batch.obs),
+        };
+        crate::nn::mse_loss(target, &online)
+    }
+
+    /// Deterministic action for one observation (evaluation, and exploration before noise).
+    pub fn act(&mut self, obs: &[f32]) -> &[f32] {
+        self.actor.forward(&self.kernels.narrow, obs)
+    }
+}
