@@ -20,12 +20,23 @@ fn replay(obs: usize, act: usize, rng: &mut ChaCha8Rng) -> ReplayBuffer {
         let o: Vec<f32> = (0..obs).map(|_| rng.random_range(-2.0..2.0)).collect();
         let a: Vec<f32> = (0..act).map(|_| rng.random_range(-1.0..1.0)).collect();
         let o2: Vec<f32> = o.iter().map(|x| x + rng.random_range(-0.1..0.1)).collect();
-        rb.push(&o, &a, rng.random_range(-1.0..1.0), &o2, rng.random_range(0.0..1.0) < 0.01);
+        rb.push(
+            &o,
+            &a,
+            rng.random_range(-1.0..1.0),
+            &o2,
+            rng.random_range(0.0..1.0) < 0.01,
+        );
     }
     rb
 }
 
-fn median_ms<A: Actor>(td3: &mut Td3<A>, rb: &ReplayBuffer, rng: &mut ChaCha8Rng, reps: usize) -> f64 {
+fn median_ms<A: Actor>(
+    td3: &mut Td3<A>,
+    rb: &ReplayBuffer,
+    rng: &mut ChaCha8Rng,
+    reps: usize,
+) -> f64 {
     for _ in 0..4 {
         td3.train_step(rb, rng);
     }
@@ -41,13 +52,25 @@ fn median_ms<A: Actor>(td3: &mut Td3<A>, rb: &ReplayBuffer, rng: &mut ChaCha8Rng
 }
 
 fn mlp_flops(sizes: &[usize], rows: usize) -> f64 {
-    sizes.windows(2).map(|w| 2.0 * (rows * w[0] * w[1]) as f64).sum()
+    sizes
+        .windows(2)
+        .map(|w| 2.0 * (rows * w[0] * w[1]) as f64)
+        .sum()
 }
 
 fn main() {
-    let threads: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(2);
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
-    println!("threads: {threads}; batch {N}; peak ~{:.0} GFLOP/s", 46.7 * threads as f64);
+    let threads: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2);
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .ok();
+    println!(
+        "threads: {threads}; batch {N}; peak ~{:.0} GFLOP/s",
+        46.7 * threads as f64
+    );
     println!("| shape | method | ms / update | GFLOP / update | GFLOP/s |");
     println!("|---|---|---|---|---|");
     for (name, obs, act) in [("Hopper", 11usize, 3usize), ("Ant", 27, 8)] {
@@ -55,10 +78,18 @@ fn main() {
         let rb = replay(obs, act, &mut rng);
         let (low, high) = (vec![-1.0f32; act], vec![1.0f32; act]);
         let bounds = TanhScale::from_bounds(&low, &high).unwrap();
-        let critic = || TwinCritic::new(obs, act, &TD3_HIDDEN, N, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let critic = || {
+            TwinCritic::new(obs, act, &TD3_HIDDEN, N, &mut ChaCha8Rng::seed_from_u64(1)).unwrap()
+        };
         let snn = || {
-            SpikingActor::new(obs, bounds.clone(), SpikingConfig::reference(NeuronKind::Lif), N, &mut ChaCha8Rng::seed_from_u64(2))
-                .unwrap()
+            SpikingActor::new(
+                obs,
+                bounds.clone(),
+                SpikingConfig::reference(NeuronKind::Lif),
+                N,
+                &mut ChaCha8Rng::seed_from_u64(2),
+            )
+            .unwrap()
         };
         // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
         // critic forward; actor and proxy as below; the actor step counts half (d = 2).
@@ -71,26 +102,92 @@ fn main() {
         let proxy_step = 3.0 * mlp_flops(&proxy_sizes, N);
         let ann_sizes = [obs, 256, 256, act];
         for k in [3usize, 1] {
-            let proxy = MlpActor::new(obs, &PROXY_HIDDEN, bounds.clone(), N, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+            let proxy = MlpActor::new(
+                obs,
+                &PROXY_HIDDEN,
+                bounds.clone(),
+                N,
+                &mut ChaCha8Rng::seed_from_u64(3),
+            )
+            .unwrap();
             let target = Target::Proxy(Box::new(Proxy::new(proxy, 1e-3, k, ProxyLoss::Mean)));
-            let mut td3 = Td3::new(snn(), 3e-4, critic(), 3e-4, target, Hyper::default(), &low, &high, obs, threads);
+            let mut td3 = Td3::new(
+                snn(),
+                3e-4,
+                critic(),
+                3e-4,
+                target,
+                Hyper::default(),
+                &low,
+                &high,
+                obs,
+                threads,
+            );
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
-            let flops = k as f64 * (snn_fwd + proxy_step) + mlp_flops(&proxy_sizes, N) + critic_f + 0.5 * snn_step;
-            println!("| {name} | PT-LIF K={k} | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+            let flops = k as f64 * (snn_fwd + proxy_step)
+                + mlp_flops(&proxy_sizes, N)
+                + critic_f
+                + 0.5 * snn_step;
+            println!(
+                "| {name} | PT-LIF K={k} | {ms:.2} | {:.3} | {:.1} |",
+                flops / 1e9,
+                flops / ms / 1e6
+            );
         }
         {
             let target = Target::Polyak(snn());
-            let mut td3 = Td3::new(snn(), 3e-4, critic(), 3e-4, target, Hyper::default(), &low, &high, obs, threads);
+            let mut td3 = Td3::new(
+                snn(),
+                3e-4,
+                critic(),
+                3e-4,
+                target,
+                Hyper::default(),
+                &low,
+                &high,
+                obs,
+                threads,
+            );
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = snn_fwd + critic_f + 0.5 * snn_step;
-            println!("| {name} | vanilla LIF | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+            println!(
+                "| {name} | vanilla LIF | {ms:.2} | {:.3} | {:.1} |",
+                flops / 1e9,
+                flops / ms / 1e6
+            );
         }
         {
-            let ann = || MlpActor::new(obs, &TD3_HIDDEN, bounds.clone(), N, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
-            let mut td3 = Td3::new(ann(), 3e-4, critic(), 3e-4, Target::Polyak(ann()), Hyper::default(), &low, &high, obs, threads);
+            let ann = || {
+                MlpActor::new(
+                    obs,
+                    &TD3_HIDDEN,
+                    bounds.clone(),
+                    N,
+                    &mut ChaCha8Rng::seed_from_u64(4),
+                )
+                .unwrap()
+            };
+            let mut td3 = Td3::new(
+                ann(),
+                3e-4,
+                critic(),
+                3e-4,
+                Target::Polyak(ann()),
+                Hyper::default(),
+                &low,
+                &high,
+                obs,
+                threads,
+            );
             let ms = median_ms(&mut td3, &rb, &mut rng, 40);
-            let flops = mlp_flops(&ann_sizes, N) + critic_f + 0.5 * (3.0 * mlp_flops(&ann_sizes, N) + 3.0 * mlp_flops(&critic_sizes, N));
-            println!("| {name} | ANN TD3 | {ms:.2} | {:.3} | {:.1} |", flops / 1e9, flops / ms / 1e6);
+            let flops = mlp_flops(&ann_sizes, N)
+                + critic_f
+                + 0.5 * (3.0 * mlp_flops(&ann_sizes, N) + 3.0 * mlp_flops(&critic_sizes, N));
+            println!(
+                "| {name} | ANN TD3 | {ms:.2} | {:.3} | {:.1} |",
+                flops / 1e9,
+                flops / ms / 1e6
+            );
         }
     }
 }

@@ -3,8 +3,8 @@
 use crate::spiking::ResetGrad;
 use crate::td3::{Hyper, ProxyLoss};
 use serde::{Deserialize, Serialize};
-use snn_core::neuron::DnThetaUSign;
 use snn_core::NeuronKind;
+use snn_core::neuron::DnThetaUSign;
 use std::path::PathBuf;
 
 /// The actor network.
@@ -127,7 +127,11 @@ impl TrainConfig {
             ActorKind::Lif | ActorKind::Ann => (vec![512, 512], 1e-3),
         };
         // sfujim's run_experiments.sh starts the pendulums after 1000 random steps.
-        let start_steps = if env.starts_with("InvertedDoublePendulum") { 1_000 } else { 25_000 };
+        let start_steps = if env.starts_with("InvertedDoublePendulum") {
+            1_000
+        } else {
+            25_000
+        };
         TrainConfig {
             env: env.to_string(),
             actor,
@@ -157,7 +161,12 @@ impl TrainConfig {
             threads: 2,
             log_every: 1_000,
             checkpoint_every: 50_000,
-            out: PathBuf::from(format!("runs/{}-{}-{}-s0", method_name(actor, target), short_env(env), 0)),
+            out: PathBuf::from(format!(
+                "runs/{}-{}-{}-s0",
+                method_name(actor, target),
+                short_env(env),
+                0
+            )),
         }
     }
 

@@ -1,5 +1,10 @@
 //! Training of spiking actors with TD3 and the proxy target on the Gymnasium MuJoCo v4 tasks.
 
+pub mod checkpoint;
+pub mod config;
 pub mod env;
 pub mod nn;
+pub mod replay;
 pub mod spiking;
+pub mod td3;
+pub mod train;

@@ -113,7 +113,8 @@ impl ReplayBuffer {
             batch.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
             batch.action[r * ad..(r + 1) * ad].copy_from_slice(&self.action[i * ad..(i + 1) * ad]);
             batch.reward[r] = self.reward[i];
-            batch.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            batch.next_obs[r * od..(r + 1) * od]
+                .copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             batch.not_done[r] = self.not_done[i];
         }
     }
@@ -149,7 +150,18 @@ impl ReplayBuffer {
             && reward.len() == len
             && next_obs.len() == len * obs_dim
             && not_done.len() == len;
-        ok.then(|| ReplayBuffer { obs_dim, act_dim, capacity: capacity.max(1), len, next, obs, action, reward, next_obs, not_done })
+        ok.then(|| ReplayBuffer {
+            obs_dim,
+            act_dim,
+            capacity: capacity.max(1),
+            len,
+            next,
+            obs,
+            action,
+            reward,
+            next_obs,
+            not_done,
+        })
     }
 }
 

@@ -310,7 +310,14 @@ impl SpikingActor {
             let cur = &mut self.current[..t_steps * rows * n];
             let w_t = &mut self.w_t[l];
             transpose(&p[layer.weight.clone()], n, n_in, w_t);
-            spike_forward(&tr.spikes[l][..t_steps * rows * n_in], n_in, w_t, &p[layer.bias.clone()], cur, self.threads);
+            spike_forward(
+                &tr.spikes[l][..t_steps * rows * n_in],
+                n_in,
+                w_t,
+                &p[layer.bias.clone()],
+                cur,
+                self.threads,
+            );
             let spikes = &mut tr.spikes[l + 1][..t_steps * rows * n];
             let h = &mut tr.h[l][..t_steps * rows * n];
             let width = rows * n;
@@ -371,13 +378,19 @@ impl SpikingActor {
         let t_f = t_steps as f32;
         rate.iter_mut().for_each(|r| *r /= t_f);
         let (w, bias) = (&p[self.dec_w.clone()], &p[self.dec_b.clone()]);
-        for b in 0..rows {
-            for k in 0..act {
+        for (zrow, rrow) in self.z[..rows * act]
+            .chunks_exact_mut(act)
+            .zip(rate.chunks_exact(n_out))
+        {
+            for (k, (zk, &bk)) in zrow.iter_mut().zip(bias).enumerate() {
                 let mut z = 0.0f32;
-                for j in k * pd..(k + 1) * pd {
-                    z += w[j] * rate[b * n_out + j];
+                for (&wj, &rj) in w[k * pd..(k + 1) * pd]
+                    .iter()
+                    .zip(&rrow[k * pd..(k + 1) * pd])
+                {
+                    z += wj * rj;
                 }
-                self.z[b * act + k] = z + bias[k];
+                *zk = z + bk;
             }
         }
         let (z, tz, a) = (
@@ -459,7 +472,13 @@ impl SpikingActor {
                 d_cur,
             );
             let gw_t = &mut self.w_t[l];
-            spike_weight_grad(&tr.spikes[l][..t_steps * rows * n_in], n_in, d_cur, gw_t, self.threads);
+            spike_weight_grad(
+                &tr.spikes[l][..t_steps * rows * n_in],
+                n_in,
+                d_cur,
+                gw_t,
+                self.threads,
+            );
             transpose(gw_t, n_in, n, &mut grads[layer.weight.clone()]);
             let gb = &mut grads[layer.bias.clone()];
             gb.fill(0.0);
@@ -589,14 +608,24 @@ where
     let half = rows / 2;
     let (a1, a2) = a.split_at(half * a_width);
     let (b1, b2) = b.split_at_mut(half * b_width);
-    rayon::join(|| par_rows(a1, a_width, b1, b_width, threads / 2, f), || par_rows(a2, a_width, b2, b_width, threads - threads / 2, f));
+    rayon::join(
+        || par_rows(a1, a_width, b1, b_width, threads / 2, f),
+        || par_rows(a2, a_width, b2, b_width, threads - threads / 2, f),
+    );
 }
 
 /// `I = b + S·Wᵀ` for binary spikes S: each row adds the rows of `Wᵀ` of its active inputs.
 ///
 /// The sum runs from zero in input order and the bias is added last, as snn-core's event kernel
 /// does, so the trainer's currents equal the deployed f32 actor's bit for bit.
-fn spike_forward(s: &[f32], n_in: usize, w_t: &[f32], bias: &[f32], out: &mut [f32], threads: usize) {
+fn spike_forward(
+    s: &[f32],
+    n_in: usize,
+    w_t: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+    threads: usize,
+) {
     let n_out = bias.len();
     par_rows(s, n_in, out, n_out, threads, &|s, out| {
         for (srow, orow) in s.chunks_exact(n_in).zip(out.chunks_exact_mut(n_out)) {
@@ -607,7 +636,7 @@ fn spike_forward(s: &[f32], n_in: usize, w_t: &[f32], bias: &[f32], out: &mut [f
                     add_assign(orow, &w_t[j * n_out..(j + 1) * n_out]);
                 }
             }
-            orow.iter_mut().zip(bias).for_each(|(o, &b)| *o = b + *o);
+            orow.iter_mut().zip(bias).for_each(|(o, &b)| *o += b);
         }
     });
 }
@@ -631,9 +660,28 @@ fn add_assign_avx2(acc: &mut [f32], x: &[f32]) {
     acc.iter_mut().zip(x).for_each(|(a, &b)| *a += b);
 }
 
-/// `dWᵀ = Sᵀ·dI` for binary S (rows × n_in) and dI (rows × n_out), into `g_t` (n_in × n_out).
+/// `acc += alpha · x` elementwise, with AVX2 where the CPU has it.
+#[inline]
+fn axpy(acc: &mut [f32], alpha: f32, x: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { axpy_avx2(acc, alpha, x) };
+        }
+    }
+    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += alpha * b);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn axpy_avx2(acc: &mut [f32], alpha: f32, x: &[f32]) {
+    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += alpha * b);
+}
+
+/// `dWᵀ = Sᵀ·dI` for sparse S (rows × n_in) and dI (rows × n_out), into `g_t` (n_in × n_out).
 ///
-/// Threads split the inputs j, so each owns a contiguous block of rows of `g_t`.
+/// Only nonzero spikes cost work. Threads split the inputs j, so each owns a block of rows of `g_t`.
 fn spike_weight_grad(s: &[f32], n_in: usize, d_i: &[f32], g_t: &mut [f32], threads: usize) {
     let n_out = g_t.len() / n_in;
     let block = |j0: usize, g: &mut [f32]| {
@@ -641,8 +689,9 @@ fn spike_weight_grad(s: &[f32], n_in: usize, d_i: &[f32], g_t: &mut [f32], threa
         let j1 = j0 + g.len() / n_out;
         for (srow, drow) in s.chunks_exact(n_in).zip(d_i.chunks_exact(n_out)) {
             for (j, &x) in srow[j0..j1].iter().enumerate() {
+                // x is 1 for real spikes; the gradient check feeds clamp spikes in [0, 1].
                 if x != 0.0 {
-                    add_assign(&mut g[j * n_out..(j + 1) * n_out], drow);
+                    axpy(&mut g[j * n_out..(j + 1) * n_out], x, drow);
                 }
             }
         }

@@ -94,7 +94,13 @@ impl Proxy {
     /// A proxy with its own Adam at learning rate `lr`.
     pub fn new(net: MlpActor, lr: f32, iters: usize, loss: ProxyLoss) -> Self {
         let adam = Adam::new(net.params.len(), lr);
-        Proxy { net, adam, iters, loss, d_out: Vec::new() }
+        Proxy {
+            net,
+            adam,
+            iters,
+            loss,
+            d_out: Vec::new(),
+        }
     }
 
     /// One Adam step of the proxy toward `target` actions on `obs`; returns the loss before the step.
@@ -148,7 +154,14 @@ pub struct Hyper {
 
 impl Default for Hyper {
     fn default() -> Self {
-        Hyper { gamma: 0.99, tau: 0.005, policy_noise: 0.2, noise_clip: 0.5, policy_freq: 2, batch_size: 256 }
+        Hyper {
+            gamma: 0.99,
+            tau: 0.005,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            policy_freq: 2,
+            batch_size: 256,
+        }
     }
 }
 
@@ -175,8 +188,15 @@ pub struct Kernels {
 impl Kernels {
     /// Kernels for `threads` cores (the twin critics then run one per core).
     pub fn for_threads(threads: usize) -> Self {
-        let wide = if threads > 1 { GemmKernel::rayon(threads) } else { GemmKernel::SEQUENTIAL };
-        Kernels { wide, narrow: GemmKernel::SEQUENTIAL }
+        let wide = if threads > 1 {
+            GemmKernel::rayon(threads)
+        } else {
+            GemmKernel::SEQUENTIAL
+        };
+        Kernels {
+            wide,
+            narrow: GemmKernel::SEQUENTIAL,
+        }
     }
 }
 
@@ -253,6 +273,11 @@ impl<A: Actor> Td3<A> {
         }
     }
 
+    /// Observation dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.batch.obs.len() / self.batch.rows.max(1)
+    }
+
     /// Half-ranges of the action bounds (sfujim's `max_action` for symmetric bounds).
     pub fn max_action(&self) -> &[f32] {
         self.bounds.scale()
@@ -295,24 +320,38 @@ impl<A: Actor> Td3<A> {
         }
 
         // y = r + not_done · γ · min(Q1', Q2')(s', a').
-        let q_next = self.critic_target.min_q(&k.narrow, &self.batch.next_obs, &self.next_action);
-        for (((y, &r), &nd), &q) in self.y.iter_mut().zip(&self.batch.reward).zip(&self.batch.not_done).zip(q_next) {
+        let q_next = self
+            .critic_target
+            .min_q(&k.narrow, &self.batch.next_obs, &self.next_action);
+        for (((y, &r), &nd), &q) in self
+            .y
+            .iter_mut()
+            .zip(&self.batch.reward)
+            .zip(&self.batch.not_done)
+            .zip(q_next)
+        {
             *y = r + nd * self.hyper.gamma * q;
         }
-        stats.critic_loss = self.critic.loss_backward(&k.narrow, &self.batch.obs, &self.batch.action, &self.y);
+        stats.critic_loss =
+            self.critic
+                .loss_backward(&k.narrow, &self.batch.obs, &self.batch.action, &self.y);
         self.critic_adam.step(&mut self.critic.params);
 
         // Delayed actor update and Polyak targets.
-        if self.total_it % self.hyper.policy_freq == 0 {
+        if self.total_it.is_multiple_of(self.hyper.policy_freq) {
             let a = self.actor.forward(&k.wide, &self.batch.obs);
             let (loss, d_act) = self.critic.actor_loss_grad(&k.narrow, &self.batch.obs, a);
             stats.actor_loss = Some(loss);
             self.actor.backward(&k.wide, d_act);
             self.actor_adam.step(self.actor.params_mut());
             let tau = self.hyper.tau;
-            self.critic_target.params.polyak_from(&self.critic.params, tau);
+            self.critic_target
+                .params
+                .polyak_from(&self.critic.params, tau);
             if let Target::Polyak(actor_target) = &mut self.target {
-                actor_target.params_mut().polyak_from(self.actor.params(), tau);
+                actor_target
+                    .params_mut()
+                    .polyak_from(self.actor.params(), tau);
             }
         }
         stats

@@ -1,12 +1,14 @@
 //! The training loop (sfujim/TD3 `main.py`): exploration, replay, updates, evaluation and logs.
 
+use crate::checkpoint::{Checkpoint, CheckpointError, Meta, RngState};
 use crate::config::{ActorKind, TargetKind, TrainConfig};
 use crate::env::{self, Env};
+use crate::nn::Adam;
 use crate::nn::{MlpActor, TanhScale, TwinCritic};
 use crate::replay::ReplayBuffer;
 use crate::spiking::{SpikingActor, SpikingConfig, Surrogate};
 use crate::td3::{Actor, Proxy, Target, Td3};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -36,10 +38,10 @@ pub struct MetricRow {
     pub step: u64,
     /// Mean critic loss.
     pub critic_loss: f64,
-    /// Mean actor loss (NaN before the first actor update).
-    pub actor_loss: f64,
-    /// Mean proxy loss (NaN without a proxy).
-    pub proxy_loss: f64,
+    /// Mean actor loss (none if the actor was not updated in the interval).
+    pub actor_loss: Option<f64>,
+    /// Mean proxy loss (none without a proxy).
+    pub proxy_loss: Option<f64>,
     /// MSE between target and online actions on the last batch (paper Fig. 2(d)).
     pub target_gap: f64,
     /// Firing rate of each spiking layer in the last actor update.
@@ -94,14 +96,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
     std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
 fn evals_csv(rows: &[EvalRow]) -> String {
     let mut s = String::from("step,return_mean,return_std,episode_len_mean\n");
     for r in rows {
-        let _ = writeln!(s, "{},{},{},{}", r.step, r.return_mean, r.return_std, r.episode_len_mean);
+        let _ = writeln!(
+            s,
+            "{},{},{},{}",
+            r.step, r.return_mean, r.return_std, r.episode_len_mean
+        );
     }
     s
 }
@@ -113,7 +120,16 @@ fn metrics_csv(rows: &[MetricRow], layers: usize) -> String {
     }
     s.push_str(",steps_per_s\n");
     for r in rows {
-        let _ = write!(s, "{},{},{},{},{}", r.step, r.critic_loss, r.actor_loss, r.proxy_loss, r.target_gap);
+        let opt = |x: Option<f64>| x.map_or("NaN".to_string(), |v| v.to_string());
+        let _ = write!(
+            s,
+            "{},{},{},{},{}",
+            r.step,
+            r.critic_loss,
+            opt(r.actor_loss),
+            opt(r.proxy_loss),
+            r.target_gap
+        );
         for l in 0..layers {
             let _ = write!(s, ",{}", r.firing_rates.get(l).copied().unwrap_or(f32::NAN));
         }
@@ -126,7 +142,10 @@ fn metrics_csv(rows: &[MetricRow], layers: usize) -> String {
 pub fn spiking_config(cfg: &TrainConfig) -> Option<SpikingConfig> {
     let kind = cfg.actor.neuron()?;
     Some(SpikingConfig {
-        neuron: NeuronParams { dn_theta_u_sign: cfg.dn_theta_u_sign, ..NeuronParams::reference(kind) },
+        neuron: NeuronParams {
+            dn_theta_u_sign: cfg.dn_theta_u_sign,
+            ..NeuronParams::reference(kind)
+        },
         timesteps: cfg.timesteps,
         enc_pop: cfg.enc_pop,
         dec_pop: cfg.dec_pop,
@@ -151,165 +170,467 @@ pub struct Summary {
     pub evals: Vec<EvalRow>,
     /// Env steps taken.
     pub steps: u64,
-    /// Mean env steps per second after the start steps.
+    /// Mean env steps per second (env + updates) after the start steps.
     pub train_steps_per_s: f64,
+    /// Whether the run stopped early (Ctrl-C or `halt_after`) after writing a checkpoint.
+    pub interrupted: bool,
 }
 
-/// Trains as `cfg` says, writing config, logs and checkpoints into `cfg.out`.
-pub fn train(cfg: &TrainConfig, show_progress: bool, stop: &AtomicBool) -> Result<Summary> {
-    let probe = env::make(&cfg.env)?;
-    let (obs_dim, low, high) = (probe.obs_dim(), probe.action_low().to_vec(), probe.action_high().to_vec());
-    drop(probe);
+/// How a run is driven from outside.
+pub struct RunControl<'a> {
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Set (e.g. by Ctrl-C) to checkpoint at the next episode end and stop.
+    pub stop: &'a AtomicBool,
+    /// Stop at the first checkpoint after this many env steps (simulates an interruption).
+    pub halt_after: Option<u64>,
+}
+
+/// Name of the checkpoint file in a run folder.
+pub const CHECKPOINT: &str = "checkpoint.bin";
+
+/// Starts a new run as `cfg` says, writing config, logs and checkpoints into `cfg.out`.
+pub fn train(cfg: &TrainConfig, ctl: &RunControl<'_>) -> Result<Summary> {
     std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
-    write_atomic(&cfg.out.join("config.toml"), toml::to_string(cfg)?.as_bytes())?;
-    let bounds = TanhScale::from_bounds(&low, &high)?;
-    let n = cfg.td3.batch_size;
-    let critic = TwinCritic::new(obs_dim, low.len(), &cfg.critic_hidden, n, &mut rng_for(cfg.seed, 1))?;
-    let proxy = || -> Result<MlpActor> {
-        Ok(MlpActor::new(obs_dim, &cfg.proxy_hidden, bounds.clone(), n, &mut rng_for(cfg.seed, 3))?)
-    };
+    write_atomic(
+        &cfg.out.join("config.toml"),
+        toml::to_string(cfg)?.as_bytes(),
+    )?;
+    launch(cfg, None, ctl)
+}
+
+/// Continues the run in `dir` from its checkpoint, with the configuration stored in it.
+pub fn resume(dir: &Path, ctl: &RunControl<'_>) -> Result<Summary> {
+    let ck = Checkpoint::load(&dir.join(CHECKPOINT))?;
+    let mut cfg = ck.meta.config.clone();
+    // The folder may have moved since the run started.
+    cfg.out = dir.to_path_buf();
+    launch(&cfg, Some(ck), ctl)
+}
+
+fn launch(cfg: &TrainConfig, ck: Option<Checkpoint>, ctl: &RunControl<'_>) -> Result<Summary> {
     match spiking_config(cfg) {
-        Some(sc) => {
-            let actor = SpikingActor::new(obs_dim, bounds.clone(), sc, n, &mut rng_for(cfg.seed, 2))?;
-            let target = match cfg.target {
-                TargetKind::Proxy => Target::Proxy(Box::new(Proxy::new(proxy()?, cfg.proxy_lr, cfg.proxy_iters, cfg.proxy_loss))),
-                TargetKind::Polyak => Target::Polyak(actor.clone()),
-            };
-            let td3 = Td3::new(actor, cfg.actor_lr, critic, cfg.critic_lr, target, cfg.td3, &low, &high, obs_dim, cfg.threads);
-            run_loop(cfg, td3, show_progress, stop)
-        }
-        None => {
-            debug_assert_eq!(cfg.actor, ActorKind::Ann);
-            let actor = MlpActor::new(obs_dim, &cfg.ann_hidden, bounds.clone(), n, &mut rng_for(cfg.seed, 2))?;
-            let target = match cfg.target {
-                TargetKind::Proxy => Target::Proxy(Box::new(Proxy::new(proxy()?, cfg.proxy_lr, cfg.proxy_iters, cfg.proxy_loss))),
-                TargetKind::Polyak => Target::Polyak(actor.clone()),
-            };
-            let td3 = Td3::new(actor, cfg.actor_lr, critic, cfg.critic_lr, target, cfg.td3, &low, &high, obs_dim, cfg.threads);
-            run_loop(cfg, td3, show_progress, stop)
-        }
+        Some(_) => run_loop(cfg, build_spiking(cfg)?, ck, ctl),
+        None => run_loop(cfg, build_ann(cfg)?, ck, ctl),
     }
 }
 
-fn run_loop<A: Actor>(cfg: &TrainConfig, mut td3: Td3<A>, show_progress: bool, stop: &AtomicBool) -> Result<Summary> {
+fn env_shape(cfg: &TrainConfig) -> Result<(usize, Vec<f32>, Vec<f32>)> {
+    let probe = env::make(&cfg.env)?;
+    Ok((
+        probe.obs_dim(),
+        probe.action_low().to_vec(),
+        probe.action_high().to_vec(),
+    ))
+}
+
+fn build<A: Actor>(
+    cfg: &TrainConfig,
+    actor: A,
+    obs_dim: usize,
+    low: &[f32],
+    high: &[f32],
+) -> Result<Td3<A>> {
+    let n = cfg.td3.batch_size;
+    let critic = TwinCritic::new(
+        obs_dim,
+        low.len(),
+        &cfg.critic_hidden,
+        n,
+        &mut rng_for(cfg.seed, 1),
+    )?;
+    let target = match cfg.target {
+        TargetKind::Proxy => {
+            let bounds = TanhScale::from_bounds(low, high)?;
+            let net = MlpActor::new(
+                obs_dim,
+                &cfg.proxy_hidden,
+                bounds,
+                n,
+                &mut rng_for(cfg.seed, 3),
+            )?;
+            Target::Proxy(Box::new(Proxy::new(
+                net,
+                cfg.proxy_lr,
+                cfg.proxy_iters,
+                cfg.proxy_loss,
+            )))
+        }
+        TargetKind::Polyak => Target::Polyak(actor.clone()),
+    };
+    Ok(Td3::new(
+        actor,
+        cfg.actor_lr,
+        critic,
+        cfg.critic_lr,
+        target,
+        cfg.td3,
+        low,
+        high,
+        obs_dim,
+        cfg.threads,
+    ))
+}
+
+/// The learner of a spiking-actor configuration, freshly initialised from the seed.
+pub fn build_spiking(cfg: &TrainConfig) -> Result<Td3<SpikingActor>> {
+    let (obs_dim, low, high) = env_shape(cfg)?;
+    let sc = spiking_config(cfg).context("not a spiking actor configuration")?;
+    let bounds = TanhScale::from_bounds(&low, &high)?;
+    let actor = SpikingActor::new(
+        obs_dim,
+        bounds,
+        sc,
+        cfg.td3.batch_size,
+        &mut rng_for(cfg.seed, 2),
+    )?;
+    build(cfg, actor, obs_dim, &low, &high)
+}
+
+/// The learner of an ANN-actor configuration, freshly initialised from the seed.
+pub fn build_ann(cfg: &TrainConfig) -> Result<Td3<MlpActor>> {
+    let (obs_dim, low, high) = env_shape(cfg)?;
+    let bounds = TanhScale::from_bounds(&low, &high)?;
+    let actor = MlpActor::new(
+        obs_dim,
+        &cfg.ann_hidden,
+        bounds,
+        cfg.td3.batch_size,
+        &mut rng_for(cfg.seed, 2),
+    )?;
+    build(cfg, actor, obs_dim, &low, &high)
+}
+
+/// Loop state beyond the networks.
+struct LoopState {
+    t: u64,
+    rng: ChaCha8Rng,
+    replay: ReplayBuffer,
+    evals: Vec<EvalRow>,
+    metrics: Vec<MetricRow>,
+    interval: [f64; 6],
+}
+
+fn adam_arrays<'a>(
+    name: &str,
+    adam: &'a Adam,
+    out: &mut Vec<(String, &'a [f32])>,
+    steps: &mut Vec<(String, u64)>,
+) {
+    let (n, m, v) = adam.state();
+    out.push((format!("{name}.adam.m"), m));
+    out.push((format!("{name}.adam.v"), v));
+    steps.push((name.to_string(), n));
+}
+
+fn snapshot<A: Actor>(cfg: &TrainConfig, td3: &Td3<A>, st: &LoopState) -> Checkpoint {
+    let mut arrays: Vec<(String, &[f32])> = Vec::new();
+    let mut steps = Vec::new();
+    arrays.push(("actor".into(), &td3.actor.params().values));
+    adam_arrays("actor", &td3.actor_adam, &mut arrays, &mut steps);
+    arrays.push(("critic".into(), &td3.critic.params.values));
+    arrays.push(("critic_target".into(), &td3.critic_target.params.values));
+    adam_arrays("critic", &td3.critic_adam, &mut arrays, &mut steps);
+    match &td3.target {
+        Target::Polyak(a) => arrays.push(("actor_target".into(), &a.params().values)),
+        Target::Proxy(p) => {
+            arrays.push(("proxy".into(), &p.net.params.values));
+            adam_arrays("proxy", &p.adam, &mut arrays, &mut steps);
+        }
+    }
+    for (name, a) in st.replay.arrays() {
+        arrays.push((name.into(), a));
+    }
+    let (len, next) = st.replay.cursor();
+    let rng = RngState {
+        seed: st.rng.get_seed(),
+        stream: st.rng.get_stream(),
+        word_pos: st.rng.get_word_pos().to_string(),
+    };
+    Checkpoint {
+        meta: Meta {
+            config: cfg.clone(),
+            t: st.t,
+            total_it: td3.total_it,
+            rng,
+            interval: st.interval,
+            evals: st.evals.clone(),
+            metrics: st.metrics.clone(),
+            replay: [st.replay.capacity(), len, next],
+            adam: steps,
+            arrays: arrays.iter().map(|(n, a)| (n.clone(), a.len())).collect(),
+        },
+        data: arrays.into_iter().map(|(_, a)| a.to_vec()).collect(),
+    }
+}
+
+fn restore_params(ck: &Checkpoint, name: &str, dst: &mut [f32]) -> Result<(), CheckpointError> {
+    let src = ck.array(name)?;
+    if src.len() != dst.len() {
+        return Err(CheckpointError::Mismatch(format!(
+            "{name} has {} values, the network {}",
+            src.len(),
+            dst.len()
+        )));
+    }
+    dst.copy_from_slice(src);
+    Ok(())
+}
+
+fn restore_adam(ck: &Checkpoint, name: &str, adam: &mut Adam) -> Result<(), CheckpointError> {
+    let steps = ck
+        .meta
+        .adam
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, s)| *s);
+    let steps =
+        steps.ok_or_else(|| CheckpointError::Mismatch(format!("optimiser {name} missing")))?;
+    let (m, v) = (
+        ck.array(&format!("{name}.adam.m"))?,
+        ck.array(&format!("{name}.adam.v"))?,
+    );
+    if adam.set_state(steps, m, v) {
+        Ok(())
+    } else {
+        Err(CheckpointError::Mismatch(format!(
+            "optimiser {name} has the wrong size"
+        )))
+    }
+}
+
+fn restore<A: Actor>(ck: &Checkpoint, td3: &mut Td3<A>) -> Result<LoopState, CheckpointError> {
+    let m = &ck.meta;
+    restore_params(ck, "actor", &mut td3.actor.params_mut().values)?;
+    restore_adam(ck, "actor", &mut td3.actor_adam)?;
+    restore_params(ck, "critic", &mut td3.critic.params.values)?;
+    restore_params(ck, "critic_target", &mut td3.critic_target.params.values)?;
+    restore_adam(ck, "critic", &mut td3.critic_adam)?;
+    match &mut td3.target {
+        Target::Polyak(a) => restore_params(ck, "actor_target", &mut a.params_mut().values)?,
+        Target::Proxy(p) => {
+            restore_params(ck, "proxy", &mut p.net.params.values)?;
+            restore_adam(ck, "proxy", &mut p.adam)?;
+        }
+    }
+    td3.total_it = m.total_it;
+    let names = [
+        "replay.obs",
+        "replay.action",
+        "replay.reward",
+        "replay.next_obs",
+        "replay.not_done",
+    ];
+    let mut arrays: [Vec<f32>; 5] = Default::default();
+    for (a, n) in arrays.iter_mut().zip(names) {
+        *a = ck.array(n)?.to_vec();
+    }
+    let [capacity, len, next] = m.replay;
+    let (od, ad) = (td3.obs_dim(), td3.max_action().len());
+    let replay = ReplayBuffer::restore(capacity, od, ad, (len, next), arrays).ok_or_else(|| {
+        CheckpointError::Mismatch("replay buffer arrays do not fit together".into())
+    })?;
+    let word_pos: u128 = m
+        .rng
+        .word_pos
+        .parse()
+        .map_err(|_| CheckpointError::Mismatch("bad generator position".into()))?;
+    let mut rng = ChaCha8Rng::from_seed(m.rng.seed);
+    rng.set_stream(m.rng.stream);
+    rng.set_word_pos(word_pos);
+    Ok(LoopState {
+        t: m.t,
+        rng,
+        replay,
+        evals: m.evals.clone(),
+        metrics: m.metrics.clone(),
+        interval: m.interval,
+    })
+}
+
+fn run_loop<A: Actor>(
+    cfg: &TrainConfig,
+    mut td3: Td3<A>,
+    ck: Option<Checkpoint>,
+    ctl: &RunControl<'_>,
+) -> Result<Summary> {
     let mut env: Box<dyn Env> = env::make(&cfg.env)?;
     let (obs_dim, act_dim) = (env.obs_dim(), env.action_dim());
     let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
     let max_action = td3.max_action().to_vec();
     let max_steps = env.max_episode_steps();
-    let mut rng = rng_for(cfg.seed, 0);
-    let mut replay = ReplayBuffer::new(cfg.replay_size, obs_dim, act_dim);
     let total = cfg.start_steps + cfg.steps;
-    let layers = cfg.snn_hidden.len() + 1;
-    let n_layers = if cfg.actor == ActorKind::Ann { 0 } else { layers };
+    let n_layers = if cfg.actor == ActorKind::Ann {
+        0
+    } else {
+        cfg.snn_hidden.len() + 1
+    };
+    let ck_path = cfg.out.join(CHECKPOINT);
 
-    let mut evals: Vec<EvalRow> = Vec::new();
-    let mut metrics: Vec<MetricRow> = Vec::new();
     let eval_seed = cfg.seed + 100;
-    let do_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<EvalRow> {
+    let do_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<()> {
         let (returns, lens) = evaluate(&cfg.env, eval_seed, cfg.eval_episodes, &mut |o, a| {
             a.copy_from_slice(td3.act(o));
         })?;
         let (m, s) = mean_std(&returns);
-        let row = EvalRow {
+        evals.push(EvalRow {
             step,
             return_mean: m,
             return_std: s,
             episode_len_mean: lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64,
-        };
-        evals.push(row);
-        write_atomic(&cfg.out.join("evals.csv"), evals_csv(evals).as_bytes())?;
-        Ok(row)
+        });
+        write_atomic(&cfg.out.join("evals.csv"), evals_csv(evals).as_bytes())
     };
-    let mut last_eval = do_eval(&mut td3, 0, &mut evals)?;
+    let mut st = match ck {
+        Some(ck) => {
+            let st = restore(&ck, &mut td3)?;
+            // Logs written after the checkpoint belong to the abandoned continuation.
+            write_atomic(&cfg.out.join("evals.csv"), evals_csv(&st.evals).as_bytes())?;
+            write_atomic(
+                &cfg.out.join("metrics.csv"),
+                metrics_csv(&st.metrics, n_layers).as_bytes(),
+            )?;
+            st
+        }
+        None => {
+            let mut st = LoopState {
+                t: 0,
+                rng: rng_for(cfg.seed, 0),
+                replay: ReplayBuffer::new(cfg.replay_size, obs_dim, act_dim),
+                evals: Vec::new(),
+                metrics: Vec::new(),
+                interval: [0.0; 6],
+            };
+            do_eval(&mut td3, 0, &mut st.evals)?;
+            st
+        }
+    };
 
-    let bar = if show_progress { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::hidden() };
+    let bar = if ctl.progress {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} env steps  {per_sec}  eta {eta}  {msg}")
-            .expect("valid template"),
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} env steps  {per_sec}  eta {eta}  {msg}",
+        )
+        .expect("valid template"),
     );
+    bar.set_position(st.t);
 
-    let mut obs: Vec<f32> = to_f32(&env.reset(Some(rng.random())));
+    let mut obs = vec![0f32; obs_dim];
     let mut next_obs = vec![0f32; obs_dim];
     let mut action = vec![0f32; act_dim];
     let mut episode_steps = 0usize;
-    let (mut sum_c, mut sum_a, mut n_a, mut sum_p, mut n_p, mut n_c) = (0f64, 0f64, 0u64, 0f64, 0u64, 0u64);
+    let mut need_reset = true;
+    let mut next_checkpoint = (st.t / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
     let mut interval_start = Instant::now();
-    let mut train_time = 0f64;
-    let mut t = 0u64;
-    while t < total {
+    let (mut train_time, mut trained) = (0f64, 0u64);
+    let mut interrupted = false;
+    while st.t < total {
+        if need_reset {
+            // Checkpoints sit at episode boundaries, where the env holds no state worth saving.
+            let halt =
+                ctl.stop.load(Ordering::Relaxed) || ctl.halt_after.is_some_and(|h| st.t >= h);
+            if st.t >= next_checkpoint || halt {
+                snapshot(cfg, &td3, &st).save(&ck_path)?;
+                next_checkpoint = (st.t / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+                if halt {
+                    interrupted = true;
+                    break;
+                }
+            }
+            obs = to_f32(&env.reset(Some(st.rng.random())));
+            episode_steps = 0;
+        }
         let step_start = Instant::now();
-        if t < cfg.start_steps {
+        if st.t < cfg.start_steps {
             for (d, a) in action.iter_mut().enumerate() {
-                *a = rng.random_range(low[d]..=high[d]);
+                *a = st.rng.random_range(low[d]..=high[d]);
             }
         } else {
             let a = td3.act(&obs);
             for (d, (x, &y)) in action.iter_mut().zip(a).enumerate() {
-                let eps: f32 = StandardNormal.sample(&mut rng);
+                let eps: f32 = StandardNormal.sample(&mut st.rng);
                 *x = (y + eps * max_action[d] * cfg.expl_noise).clamp(low[d], high[d]);
             }
         }
         let r = env.step(&action)?;
         episode_steps += 1;
-        next_obs.iter_mut().zip(&r.obs).for_each(|(a, &b)| *a = b as f32);
+        next_obs
+            .iter_mut()
+            .zip(&r.obs)
+            .for_each(|(a, &b)| *a = b as f32);
         // sfujim: a time-limit end is stored as not-done, even if it coincides with termination.
         let done = r.terminated || r.truncated;
-        let done_bool = done && episode_steps < max_steps;
-        replay.push(&obs, &action, r.reward as f32, &next_obs, done_bool);
+        st.replay.push(
+            &obs,
+            &action,
+            r.reward as f32,
+            &next_obs,
+            done && episode_steps < max_steps,
+        );
         std::mem::swap(&mut obs, &mut next_obs);
-        if t >= cfg.start_steps {
-            let s = td3.train_step(&replay, &mut rng);
-            sum_c += s.critic_loss as f64;
-            n_c += 1;
+        if st.t >= cfg.start_steps {
+            let s = td3.train_step(&st.replay, &mut st.rng);
+            let iv = &mut st.interval;
+            iv[0] += s.critic_loss as f64;
+            iv[1] += 1.0;
             if let Some(a) = s.actor_loss {
-                sum_a += a as f64;
-                n_a += 1;
+                iv[2] += a as f64;
+                iv[3] += 1.0;
             }
             if let Some(p) = s.proxy_loss {
-                sum_p += p as f64;
-                n_p += 1;
+                iv[4] += p as f64;
+                iv[5] += 1.0;
             }
             train_time += step_start.elapsed().as_secs_f64();
+            trained += 1;
         }
-        if done {
-            obs = to_f32(&env.reset(Some(rng.random())));
-            episode_steps = 0;
-        }
-        t += 1;
+        need_reset = done;
+        st.t += 1;
         bar.inc(1);
 
-        if t % cfg.log_every == 0 && n_c > 0 {
-            let firing_rates = td3.actor.firing_rates();
-            let target_gap = td3.target_gap() as f64;
-            let mean = |s: f64, n: u64| if n == 0 { f64::NAN } else { s / n as f64 };
-            metrics.push(MetricRow {
-                step: t,
-                critic_loss: mean(sum_c, n_c),
-                actor_loss: mean(sum_a, n_a),
-                proxy_loss: mean(sum_p, n_p),
-                target_gap,
-                firing_rates,
+        if st.t % cfg.log_every == 0 && st.interval[1] > 0.0 {
+            let iv = st.interval;
+            let mean = |s: f64, n: f64| (n > 0.0).then(|| s / n);
+            st.metrics.push(MetricRow {
+                step: st.t,
+                critic_loss: iv[0] / iv[1],
+                actor_loss: mean(iv[2], iv[3]),
+                proxy_loss: mean(iv[4], iv[5]),
+                target_gap: td3.target_gap() as f64,
+                firing_rates: td3.actor.firing_rates(),
                 steps_per_s: cfg.log_every as f64 / interval_start.elapsed().as_secs_f64(),
             });
-            write_atomic(&cfg.out.join("metrics.csv"), metrics_csv(&metrics, n_layers).as_bytes())?;
-            (sum_c, sum_a, n_a, sum_p, n_p, n_c) = (0.0, 0.0, 0, 0.0, 0, 0);
+            write_atomic(
+                &cfg.out.join("metrics.csv"),
+                metrics_csv(&st.metrics, n_layers).as_bytes(),
+            )?;
+            st.interval = [0.0; 6];
             interval_start = Instant::now();
         }
-        if t % cfg.eval_every == 0 {
-            last_eval = do_eval(&mut td3, t, &mut evals)?;
+        if st.t % cfg.eval_every == 0 {
+            do_eval(&mut td3, st.t, &mut st.evals)?;
+            let last = st.evals.last().expect("just evaluated");
+            bar.set_message(format!("last eval {:.1} @ {}", last.return_mean, last.step));
         }
-        bar.set_message(format!("last eval {:.1} @ {}", last_eval.return_mean, last_eval.step));
-        if stop.load(Ordering::Relaxed) && episode_steps == 0 {
-            break;
-        }
+    }
+    if !interrupted {
+        snapshot(cfg, &td3, &st).save(&ck_path)?;
     }
     bar.finish();
-    if stop.load(Ordering::Relaxed) && t < total {
-        bail!("stopped at env step {t}");
-    }
-    let trained = t.saturating_sub(cfg.start_steps);
-    Ok(Summary { evals, steps: t, train_steps_per_s: if train_time > 0.0 { trained as f64 / train_time } else { 0.0 } })
+    Ok(Summary {
+        evals: st.evals,
+        steps: st.t,
+        train_steps_per_s: if train_time > 0.0 {
+            trained as f64 / train_time
+        } else {
+            0.0
+        },
+        interrupted,
+    })
 }
 
 fn to_f32(x: &[f64]) -> Vec<f32> {

@@ -1,6 +1,6 @@
 //! Same actor, two implementations: the trainer's batched spiking actor against snn-core.
 
-use host_trainer::nn::{GemmKernel, TanhScale};
+use host_trainer::nn::TanhScale;
 use host_trainer::spiking::{SpikingActor, SpikingConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

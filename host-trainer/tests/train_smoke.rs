@@ -1,28 +1,60 @@
-//! A short training run end to end: logs are written and parse, and a seed fixes the run.
+//! Short training runs end to end: logs, determinism, checkpoint and exact resume.
 
+use host_trainer::checkpoint::Checkpoint;
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
-use host_trainer::train::train;
+use host_trainer::train::{CHECKPOINT, RunControl, resume, train};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-fn short(actor: ActorKind, target: TargetKind, out: &std::path::Path) -> TrainConfig {
+fn short(actor: ActorKind, target: TargetKind, out: &Path) -> TrainConfig {
     TrainConfig {
         steps: 1_500,
         start_steps: 500,
         eval_every: 1_000,
         eval_episodes: 2,
         log_every: 500,
-        td3: host_trainer::td3::Hyper { batch_size: 64, ..Default::default() },
+        checkpoint_every: 600,
+        td3: host_trainer::td3::Hyper {
+            batch_size: 32,
+            ..Default::default()
+        },
+        snn_hidden: vec![64, 64],
+        proxy_hidden: vec![64, 64],
+        critic_hidden: vec![64, 64],
+        ann_hidden: vec![64, 64],
         out: out.to_path_buf(),
         ..TrainConfig::paper("InvertedDoublePendulum-v4", actor, target)
     }
 }
 
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("snn-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+fn ctl(stop: &AtomicBool, halt_after: Option<u64>) -> RunControl<'_> {
+    RunControl {
+        progress: false,
+        stop,
+        halt_after,
+    }
+}
+
 #[test]
 fn pt_lif_smoke_run_writes_logs_and_is_deterministic() {
-    let dir = std::env::temp_dir().join(format!("snn-smoke-{}", std::process::id()));
+    let dir = scratch("smoke");
     let stop = AtomicBool::new(false);
-    let a = train(&short(ActorKind::Lif, TargetKind::Proxy, &dir.join("a")), false, &stop).unwrap();
-    let b = train(&short(ActorKind::Lif, TargetKind::Proxy, &dir.join("b")), false, &stop).unwrap();
+    let a = train(
+        &short(ActorKind::Lif, TargetKind::Proxy, &dir.join("a")),
+        &ctl(&stop, None),
+    )
+    .unwrap();
+    let b = train(
+        &short(ActorKind::Lif, TargetKind::Proxy, &dir.join("b")),
+        &ctl(&stop, None),
+    )
+    .unwrap();
     assert_eq!(a.steps, 2_000);
     assert_eq!(a.evals.len(), 3, "evaluations at 0, 1000 and 2000 steps");
     assert_eq!(a.evals, b.evals, "same seed, same evaluations");
@@ -30,12 +62,112 @@ fn pt_lif_smoke_run_writes_logs_and_is_deterministic() {
     assert!(evals.starts_with("step,return_mean,return_std,episode_len_mean\n0,"));
     let metrics = std::fs::read_to_string(dir.join("a/metrics.csv")).unwrap();
     let header = metrics.lines().next().unwrap();
-    assert_eq!(header, "step,critic_loss,actor_loss,proxy_loss,target_gap,firing_rate_l1,firing_rate_l2,firing_rate_l3,steps_per_s");
+    assert_eq!(
+        header,
+        "step,critic_loss,actor_loss,proxy_loss,target_gap,firing_rate_l1,firing_rate_l2,firing_rate_l3,steps_per_s"
+    );
     assert_eq!(metrics.lines().count(), 1 + 3, "rows at 1000, 1500, 2000");
-    let last: Vec<f64> = metrics.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+    let last: Vec<f64> = metrics
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
     assert!(last[1..].iter().all(|x| x.is_finite()), "metrics {last:?}");
-    let cfg: TrainConfig = toml::from_str(&std::fs::read_to_string(dir.join("a/config.toml")).unwrap()).unwrap();
-    assert_eq!(cfg, short(ActorKind::Lif, TargetKind::Proxy, &dir.join("a")));
-    println!("PT-LIF smoke: {:.1} training steps/s, evals {:?}", a.train_steps_per_s, a.evals);
+    let cfg: TrainConfig =
+        toml::from_str(&std::fs::read_to_string(dir.join("a/config.toml")).unwrap()).unwrap();
+    assert_eq!(
+        cfg,
+        short(ActorKind::Lif, TargetKind::Proxy, &dir.join("a"))
+    );
+    println!(
+        "PT-LIF smoke: {:.1} training steps/s, evals {:?}",
+        a.train_steps_per_s, a.evals
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn interrupted_and_resumed_runs_equal_uninterrupted_ones() {
+    for (actor, target) in [
+        (ActorKind::Lif, TargetKind::Proxy),
+        (ActorKind::Dn, TargetKind::Polyak),
+        (ActorKind::Ann, TargetKind::Polyak),
+    ] {
+        let dir = scratch(&format!("resume-{}", actor.name()));
+        let stop = AtomicBool::new(false);
+        let full = train(&short(actor, target, &dir.join("full")), &ctl(&stop, None)).unwrap();
+        let cut = dir.join("cut");
+        let first = train(&short(actor, target, &cut), &ctl(&stop, Some(1_100))).unwrap();
+        assert!(first.interrupted && first.steps < full.steps);
+        // Logs written after the checkpoint must not survive into the resumed run.
+        let rest = resume(&cut, &ctl(&stop, None)).unwrap();
+        assert_eq!(rest.steps, full.steps);
+        assert_eq!(
+            rest.evals, full.evals,
+            "{actor:?}: evaluations differ after resume"
+        );
+        let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+        assert_eq!(
+            read(&cut, "evals.csv"),
+            read(&dir.join("full"), "evals.csv")
+        );
+        let strip = |s: String| {
+            s.lines()
+                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            strip(read(&cut, "metrics.csv")),
+            strip(read(&dir.join("full"), "metrics.csv")),
+            "metrics except steps/s"
+        );
+        let a = Checkpoint::load(&dir.join("full").join(CHECKPOINT)).unwrap();
+        let b = Checkpoint::load(&cut.join(CHECKPOINT)).unwrap();
+        assert_eq!(
+            a.data, b.data,
+            "{actor:?}: weights, optimiser states or replay differ after resume"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[test]
+fn corrupt_or_truncated_checkpoints_are_refused_and_leave_the_run_alone() {
+    let dir = scratch("corrupt");
+    let stop = AtomicBool::new(false);
+    let run = dir.join("run");
+    train(
+        &short(ActorKind::Lif, TargetKind::Proxy, &run),
+        &ctl(&stop, Some(700)),
+    )
+    .unwrap();
+    let ck = run.join(CHECKPOINT);
+    let good = std::fs::read(&ck).unwrap();
+    let before: Vec<(String, Vec<u8>)> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap() != CHECKPOINT)
+        .map(|p| (p.display().to_string(), std::fs::read(&p).unwrap()))
+        .collect();
+    for (what, bytes) in [
+        ("truncated", good[..good.len() / 2].to_vec()),
+        ("truncated in the header", good[..40].to_vec()),
+        ("corrupt", {
+            let mut b = good.clone();
+            let i = b.len() - 100;
+            b[i] ^= 1;
+            b
+        }),
+        ("empty", Vec::new()),
+    ] {
+        std::fs::write(&ck, &bytes).unwrap();
+        let err = resume(&run, &ctl(&stop, None)).unwrap_err().to_string();
+        assert!(err.contains("checkpoint"), "{what}: unhelpful error {err}");
+        for (p, b) in &before {
+            assert_eq!(&std::fs::read(p).unwrap(), b, "{what}: {p} changed");
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

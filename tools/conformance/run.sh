@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Regenerates host-trainer's gymnasium conformance fixtures, or prints gymnasium's step rates.
+#
+#   tools/conformance/run.sh            record into host-trainer/tests/fixtures/
+#   tools/conformance/run.sh --timing   print gymnasium env.step() rates per env
+#   tools/conformance/run.sh --out DIR  record somewhere else (e.g. to diff against the committed ones)
+#   tools/conformance/run.sh --check target/debug/host-trainer
+#                                       compare env-replay with fresh gymnasium episodes (other seeds)
+#
+# The venv (tools/conformance/.venv, gitignored) pins the exact versions the fixtures were made with.
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+venv="$here/.venv"
+# imageio and packaging are imported by gymnasium.envs.mujoco (rendering), though nothing here renders.
+pins=(mujoco==3.17.0 gymnasium==1.4.0 "numpy>=2,<3" imageio packaging)
+
+python="${PYTHON:-python3}"
+if [[ ! -x "$venv/bin/python" ]]; then
+    echo "conformance: creating $venv" >&2
+    "$python" -m venv "$venv"
+fi
+# pip is a no-op when the pins are already satisfied, so this costs little on later runs.
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${pins[@]}"
+
+if [[ $# -eq 0 ]]; then
+    set -- --out "$root/host-trainer/tests/fixtures"
+fi
+exec "$venv/bin/python" "$here/record.py" "$@"
