@@ -1,4 +1,7 @@
 //! Puts memory.x on the linker path and copies the model chosen by `SNN_MODEL` into OUT_DIR.
+//!
+//! With the `embedded-only` feature it also writes `model_dims.rs`, the workspace capacities that
+//! model needs, and refuses to build with a model the firmware could not run.
 use std::path::PathBuf;
 use std::{env, fs};
 
@@ -20,6 +23,22 @@ fn main() {
     };
     fs::copy(&model, out.join("model.snn"))
         .unwrap_or_else(|e| panic!("SNN_MODEL={}: {e}", model.display()));
+    if env::var_os("CARGO_FEATURE_EMBEDDED_ONLY").is_some() {
+        let bytes = fs::read(&model).expect("just copied");
+        let buf = snn_core::AlignedBuf::new(&bytes);
+        let m = buf
+            .model()
+            .unwrap_or_else(|e| panic!("SNN_MODEL={}: {e}", model.display()));
+        snn_core::FixedActor::new(&m)
+            .unwrap_or_else(|e| panic!("SNN_MODEL={}: {e}", model.display()));
+        let dims = format!(
+            "/// State words the embedded model needs.\npub const STATE: usize = {};\n\
+             /// Widest population of the embedded model.\npub const WIDTH: usize = {};\n",
+            m.state_words(),
+            m.max_width()
+        );
+        fs::write(out.join("model_dims.rs"), dims).expect("OUT_DIR is writable");
+    }
     println!("cargo:rerun-if-env-changed=SNN_MODEL");
     println!("cargo:rerun-if-changed={}", model.display());
 }

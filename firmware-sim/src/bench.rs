@@ -3,7 +3,9 @@
 //! Models follow snn-core's test recipe (PyTorch-default initialisation with gain 2, positive
 //! bias offset, reference encoder), which gives trained-actor-like firing of 15–35 %. Each
 //! configuration is uploaded to one firmware instance and run on the same random observations
-//! on both kernels; every QEMU result is checked bit for bit against [`HostMcu`].
+//! on both kernels; every QEMU result is checked bit for bit against [`HostMcu`]. When the
+//! firmware built with snn-core's `dsp` feature is present (see [`dsp_elf`]), its event kernel
+//! is measured on the same observations too.
 
 use crate::controller::{Controller, ControllerError, Cost};
 use crate::host::HostMcu;
@@ -13,6 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
 use snn_core::{LayerSpec, ModelSpec, NeuronKind, NeuronParams, Q16, WeightFormat};
+use std::path::{Path, PathBuf};
 
 /// A task's observation and action dimensions.
 #[derive(Clone, Copy, Debug)]
@@ -101,6 +104,38 @@ pub fn random_obs(rng: &mut ChaCha8Rng, n: usize) -> Vec<i32> {
         .collect()
 }
 
+/// A benchmarked kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchKernel {
+    /// Dense multiply-accumulate (default firmware).
+    Dense,
+    /// Event-driven i32 accumulation (default firmware).
+    Event,
+    /// Event-driven, firmware built with `--features dsp`: packed i16 lanes where provably safe.
+    EventDsp,
+}
+
+impl BenchKernel {
+    /// The kernel the request asks for.
+    fn choice(self) -> KernelChoice {
+        match self {
+            BenchKernel::Dense => KernelChoice::Dense,
+            BenchKernel::Event | BenchKernel::EventDsp => KernelChoice::Event,
+        }
+    }
+}
+
+/// The `dsp` firmware: `HIL_FIRMWARE_DSP_ELF`, else where `./scripts/setup.sh` builds it.
+pub fn dsp_elf() -> PathBuf {
+    std::env::var_os("HIL_FIRMWARE_DSP_ELF")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../firmware/target/dsp/thumbv7em-none-eabihf/release")
+                .join(crate::qemu::FIRMWARE_NAME)
+        })
+}
+
 /// One row of the benchmark table.
 #[derive(Clone, Debug)]
 pub struct Row {
@@ -109,7 +144,7 @@ pub struct Row {
     /// Weight format.
     pub format: WeightFormat,
     /// Kernel.
-    pub kernel: KernelChoice,
+    pub kernel: BenchKernel,
     /// Model file size in bytes.
     pub model_bytes: usize,
     /// Median guest instructions per inference.
@@ -136,9 +171,23 @@ pub enum BenchError {
     Mismatch(String),
 }
 
-/// Runs `samples` observations per configuration on QEMU (one instance for everything).
+/// Runs `samples` observations per configuration on QEMU (one instance per firmware build).
 pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, BenchError> {
     let mut qemu = QemuMcu::start(config)?;
+    let dsp_path = dsp_elf();
+    let mut dsp = if dsp_path.is_file() {
+        let dsp_config = QemuConfig {
+            elf: dsp_path,
+            ..config.clone()
+        };
+        Some(QemuMcu::start(&dsp_config)?)
+    } else {
+        eprintln!(
+            "bench: no dsp firmware at {} (./scripts/setup.sh builds it); EventDsp rows skipped",
+            dsp_path.display()
+        );
+        None
+    };
     let mut rows = Vec::new();
     for shape in [HOPPER, ANT] {
         for format in [WeightFormat::I16, WeightFormat::I8] {
@@ -146,50 +195,79 @@ pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, B
                 .to_bytes(format)
                 .map_err(BenchError::Model)?;
             qemu.load_model(&bytes)?;
+            if let Some(d) = dsp.as_mut() {
+                d.load_model(&bytes)?;
+            }
             let mut host = HostMcu::new(&bytes);
             let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
             let obs: Vec<Vec<i32>> = (0..samples)
                 .map(|_| random_obs(&mut rng, shape.obs))
                 .collect();
-            for kernel in [KernelChoice::Dense, KernelChoice::Event] {
-                let mut insns = Vec::new();
-                let (mut fired, mut slots, mut sops) = (0u64, 0u64, 0u64);
-                for o in &obs {
-                    let got = qemu.bench(o, kernel)?;
-                    let want = host.bench(o, kernel)?;
-                    if (&got.action_bits, &got.spikes, &got.output_counts)
-                        != (&want.action_bits, &want.spikes, &want.output_counts)
-                    {
-                        return Err(BenchError::Mismatch(format!(
-                            "{} {format:?} {kernel:?}",
-                            shape.name
-                        )));
-                    }
-                    if let Cost::Instructions(n) = got.cost {
-                        insns.push(n);
-                    }
-                    let layer_neurons: u64 =
-                        HIDDEN.iter().sum::<usize>() as u64 + (shape.act * POP) as u64;
-                    fired += got.spikes[1..].iter().map(|&s| s as u64).sum::<u64>();
-                    slots += layer_neurons * 5;
-                    sops += got.sops;
-                }
-                insns.sort_unstable();
-                rows.push(Row {
-                    shape,
-                    format,
-                    kernel,
-                    model_bytes: bytes.len(),
-                    median_insns: insns.get(insns.len() / 2).copied().unwrap_or(0),
-                    range: (
-                        insns.first().copied().unwrap_or(0),
-                        insns.last().copied().unwrap_or(0),
-                    ),
-                    firing: fired as f32 / slots.max(1) as f32,
-                    sops: sops / samples.max(1) as u64,
-                });
+            let mut config = Config {
+                shape,
+                format,
+                model_bytes: bytes.len(),
+                obs: &obs,
+                host: &mut host,
+            };
+            for kernel in [BenchKernel::Dense, BenchKernel::Event] {
+                rows.push(config.measure(&mut qemu, kernel)?);
+            }
+            if let Some(d) = dsp.as_mut() {
+                rows.push(config.measure(d, BenchKernel::EventDsp)?);
             }
         }
     }
     Ok(rows)
+}
+
+/// One model on its observations, with the host reference to check against.
+struct Config<'a> {
+    shape: Shape,
+    format: WeightFormat,
+    model_bytes: usize,
+    obs: &'a [Vec<i32>],
+    host: &'a mut HostMcu,
+}
+
+impl Config<'_> {
+    /// Runs every observation on `qemu` with `kernel`, checking each result against the host.
+    fn measure(&mut self, qemu: &mut QemuMcu, kernel: BenchKernel) -> Result<Row, BenchError> {
+        let (shape, format) = (self.shape, self.format);
+        let mut insns = Vec::new();
+        let (mut fired, mut slots, mut sops) = (0u64, 0u64, 0u64);
+        for o in self.obs {
+            let got = qemu.bench(o, kernel.choice())?;
+            let want = self.host.bench(o, kernel.choice())?;
+            if (&got.action_bits, &got.spikes, &got.output_counts)
+                != (&want.action_bits, &want.spikes, &want.output_counts)
+            {
+                return Err(BenchError::Mismatch(format!(
+                    "{} {format:?} {kernel:?}",
+                    shape.name
+                )));
+            }
+            if let Cost::Instructions(n) = got.cost {
+                insns.push(n);
+            }
+            let layer_neurons: u64 = HIDDEN.iter().sum::<usize>() as u64 + (shape.act * POP) as u64;
+            fired += got.spikes[1..].iter().map(|&s| s as u64).sum::<u64>();
+            slots += layer_neurons * 5;
+            sops += got.sops;
+        }
+        insns.sort_unstable();
+        Ok(Row {
+            shape,
+            format,
+            kernel,
+            model_bytes: self.model_bytes,
+            median_insns: insns.get(insns.len() / 2).copied().unwrap_or(0),
+            range: (
+                insns.first().copied().unwrap_or(0),
+                insns.last().copied().unwrap_or(0),
+            ),
+            firing: fired as f32 / slots.max(1) as f32,
+            sops: sops / self.obs.len().max(1) as u64,
+        })
+    }
 }

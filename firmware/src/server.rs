@@ -4,34 +4,40 @@ use crate::ticks;
 use crate::transport::Transport;
 use heapless::Vec;
 use hil_link::{
-    Activity, Actuation, BenchReport, ControllerWorkspace, FirmwareError, FrameError, FrameReader,
-    InferFault, KernelChoice, MAX_FRAME, MAX_OBS, MAX_RAW, McuState, ModelFault, Observation,
-    PROTOCOL_VERSION, REJECTED_SEQ, Request, Response, Scanned, Status, UploadFault,
+    Activity, Actuation, BenchReport, FirmwareError, FrameError, FrameReader, InferFault,
+    KernelChoice, MAX_OBS, McuState, ModelFault, Observation, PROTOCOL_VERSION, REJECTED_SEQ,
+    Request, Response, Scanned, Status, UploadFault,
 };
 use snn_core::model::MAX_ACT;
-use snn_core::{Counters, FixedActor, Kernel, Model, Q16, crc32};
+use snn_core::{Counters, FixedActor, FixedPath, Kernel, Model, Q16, Workspace, crc32};
+
+/// The caller's workspace, of any capacity (inference refuses models that do not fit).
+type Ws<const S: usize, const W: usize> = Workspace<FixedPath, S, W>;
 
 /// Frames in and out over a [`Transport`], counting the ones that were rejected.
-pub struct Link<T: Transport> {
+///
+/// Frames up to `F` bytes are accepted and sent (longer ones are rejected as too long); the
+/// transport is read `R` bytes at a time.
+pub struct Link<T: Transport, const F: usize, const R: usize> {
     transport: T,
-    reader: FrameReader<MAX_FRAME>,
-    rx: [u8; 512],
+    reader: FrameReader<F>,
+    rx: [u8; R],
     rx_pos: usize,
     rx_len: usize,
-    tx: [u8; MAX_FRAME],
+    tx: [u8; F],
     rejected: u32,
 }
 
-impl<T: Transport> Link<T> {
+impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
     /// A link over `transport`.
     pub fn new(transport: T) -> Self {
         Link {
             transport,
             reader: FrameReader::new(),
-            rx: [0; 512],
+            rx: [0; R],
             rx_pos: 0,
             rx_len: 0,
-            tx: [0; MAX_FRAME],
+            tx: [0; F],
             rejected: 0,
         }
     }
@@ -94,13 +100,14 @@ enum Source {
 }
 
 /// Serves requests until the link fails, returning that error.
-pub fn run<T: Transport>(
-    link: &mut Link<T>,
+pub fn run<T: Transport, const F: usize, const R: usize, const S: usize, const W: usize>(
+    link: &mut Link<T, F, R>,
     builtin: &'static [u8],
     upload: &mut [u8],
-    ws: &mut ControllerWorkspace,
+    ws: &mut Ws<S, W>,
 ) -> T::Error {
-    let mut scratch = [0u8; MAX_RAW];
+    // A frame's payload is never longer than the frame.
+    let mut scratch = [0u8; F];
     let mut source = Source::Builtin;
     // The UploadEnd whose answer is the outcome of loading the new model.
     let mut pending: Option<u16> = None;
@@ -160,12 +167,12 @@ fn status(
 }
 
 /// Answers requests with `model` until an upload starts; returns its announced length.
-fn serve<T: Transport>(
-    link: &mut Link<T>,
+fn serve<T: Transport, const F: usize, const R: usize, const S: usize, const W: usize>(
+    link: &mut Link<T, F, R>,
     model: &Model<'_>,
     bytes: &[u8],
     cap: usize,
-    ws: &mut ControllerWorkspace,
+    ws: &mut Ws<S, W>,
     scratch: &mut [u8],
     pending: Option<u16>,
 ) -> Result<u32, T::Error> {
@@ -218,7 +225,8 @@ fn serve<T: Transport>(
                 }
             }
             Request::UploadBegin { len } => {
-                if len as usize > cap {
+                // Capacity 0 (the embedded-only build) refuses even an empty upload.
+                if len as usize > cap || cap == 0 {
                     Response::Error(FirmwareError::Upload(UploadFault::TooLarge {
                         len,
                         capacity: cap as u32,
@@ -238,9 +246,9 @@ fn serve<T: Transport>(
 
 type Inferred = (Vec<i32, MAX_ACT>, Activity);
 
-fn sense(
+fn sense<const S: usize, const W: usize>(
     actor: &FixedActor<'_, '_>,
-    ws: &mut ControllerWorkspace,
+    ws: &mut Ws<S, W>,
     obs: &Observation,
 ) -> Result<Inferred, FirmwareError> {
     let mut bits = Vec::<i32, MAX_OBS>::new();
@@ -249,9 +257,9 @@ fn sense(
 }
 
 /// One inference timed with SysTick; only `infer` itself sits between the two readings.
-fn infer(
+fn infer<const S: usize, const W: usize>(
     actor: &FixedActor<'_, '_>,
-    ws: &mut ControllerWorkspace,
+    ws: &mut Ws<S, W>,
     obs_bits: &[i32],
 ) -> Result<Inferred, FirmwareError> {
     let mut obs = [Q16::ZERO; MAX_OBS];
@@ -295,8 +303,8 @@ enum Received {
 }
 
 /// Receives `len` model bytes into `upload` (already acknowledged by the caller).
-fn receive<T: Transport>(
-    link: &mut Link<T>,
+fn receive<T: Transport, const F: usize, const R: usize>(
+    link: &mut Link<T, F, R>,
     upload: &mut [u8],
     len: u32,
     scratch: &mut [u8],
@@ -371,8 +379,8 @@ fn receive<T: Transport>(
 }
 
 /// The model was rejected: from now on every request gets this error and nothing else.
-fn faulted<T: Transport>(
-    link: &mut Link<T>,
+fn faulted<T: Transport, const F: usize, const R: usize>(
+    link: &mut Link<T, F, R>,
     fault: ModelFault,
     scratch: &mut [u8],
     pending: Option<u16>,

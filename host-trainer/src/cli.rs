@@ -2,7 +2,8 @@
 
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
+use host_trainer::config::{ActorKind, TargetKind};
 
 /// Training of spiking actors with TD3 on the Gymnasium MuJoCo v4 tasks.
 #[derive(Debug, Parser)]
@@ -16,6 +17,48 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train an actor with TD3 (Polyak target) or the proxy target.
+    ///
+    /// Without flags: PT-LIF on InvertedDoublePendulum-v4, seed 0, 30k training steps after
+    /// 1000 random ones, into runs/pt-lif-inverteddoublependulum-s0. Defaults otherwise follow
+    /// the paper per neuron kind (Tables 5-7); `--config FILE.toml` and every flag override them.
+    Train(Box<TrainArgs>),
+    /// Evaluate the actor of a run folder: deterministic episodes on a fresh env seeded seed+100.
+    Eval {
+        /// Run folder (with checkpoint.bin).
+        #[arg(long)]
+        run: PathBuf,
+        /// Episodes.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+    },
+    /// Plot learning curves (mean and std band over seeds of runs sharing env and method).
+    Plot {
+        /// Run folders.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// PNG to write; an SVG is written next to it.
+        #[arg(long, default_value = "curves.png")]
+        out: PathBuf,
+    },
+    /// Export a run's spiking actor to a model file for snn-core and firmware.
+    ///
+    /// Reports the f32 and the fixed-point actor's returns on the same episodes and the energy
+    /// per inference from the measured spikes (77 fJ/SOP, 3.97 pJ/MAC for the ANN of the same shape).
+    Export {
+        /// Run folder (with checkpoint.bin).
+        #[arg(long)]
+        run: PathBuf,
+        /// Model file to write, e.g. models/pt-lif-idp.snn.
+        #[arg(long)]
+        out: PathBuf,
+        /// Weight storage.
+        #[arg(long, value_enum, default_value_t = Quant::I16)]
+        quant: Quant,
+        /// Evaluation episodes per path.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+    },
     /// Replay a start state and actions on an env and print one JSON line per step.
     ///
     /// FILE holds {"qpos": [...], "qvel": [...], "actions": [[...], ...], "options": {...}}
@@ -30,4 +73,194 @@ pub enum Command {
         #[arg(long)]
         input: PathBuf,
     },
+}
+
+/// Weight storage of an exported model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Quant {
+    /// i16 weights with per-layer power-of-two scales.
+    I16,
+    /// i8 weights with per-layer power-of-two scales.
+    I8,
+}
+
+/// Flags of `train`; each given one overrides the configuration file and the defaults.
+#[derive(Debug, Args, Default)]
+pub struct TrainArgs {
+    /// Continue the run in this folder from its last checkpoint, with its stored configuration.
+    #[arg(long, conflicts_with = "config")]
+    pub resume: Option<PathBuf>,
+    /// TOML file with any configuration keys (as written to a run folder's config.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+    /// Gymnasium task id.
+    #[arg(long)]
+    pub env: Option<String>,
+    /// Actor network.
+    #[arg(long, value_enum)]
+    pub actor: Option<ActorKind>,
+    /// Target policy for the critic.
+    #[arg(long, value_enum)]
+    pub target: Option<TargetKind>,
+    /// Seed of everything random in the run.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Training steps after the start steps.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Steps with uniformly random actions first.
+    #[arg(long)]
+    pub start_steps: Option<u64>,
+    /// Run folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Evaluate every N env steps.
+    #[arg(long)]
+    pub eval_every: Option<u64>,
+    /// Episodes per evaluation.
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Exploration noise (fraction of the action half-range).
+    #[arg(long)]
+    pub expl_noise: Option<f32>,
+    /// Replay capacity.
+    #[arg(long)]
+    pub replay_size: Option<usize>,
+    /// Discount.
+    #[arg(long)]
+    pub gamma: Option<f32>,
+    /// Polyak rate of the target critics (and actor).
+    #[arg(long)]
+    pub tau: Option<f32>,
+    /// Target smoothing noise.
+    #[arg(long)]
+    pub policy_noise: Option<f32>,
+    /// Clip of the target smoothing noise.
+    #[arg(long)]
+    pub noise_clip: Option<f32>,
+    /// Actor update delay d.
+    #[arg(long)]
+    pub policy_freq: Option<u64>,
+    /// Minibatch size.
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Actor learning rate.
+    #[arg(long)]
+    pub actor_lr: Option<f32>,
+    /// Critic learning rate.
+    #[arg(long)]
+    pub critic_lr: Option<f32>,
+    /// Proxy learning rate.
+    #[arg(long)]
+    pub proxy_lr: Option<f32>,
+    /// Proxy Adam steps per training step (K).
+    #[arg(long)]
+    pub proxy_iters: Option<usize>,
+    /// Proxy hidden widths, e.g. 800,600.
+    #[arg(long, value_delimiter = ',')]
+    pub proxy_hidden: Option<Vec<usize>>,
+    /// Proxy loss: `mean` (authors' code) or `sum-over-actions` (paper Eq. 8).
+    #[arg(long)]
+    pub proxy_loss: Option<String>,
+    /// Critic hidden widths.
+    #[arg(long, value_delimiter = ',')]
+    pub critic_hidden: Option<Vec<usize>>,
+    /// ANN actor hidden widths.
+    #[arg(long, value_delimiter = ',')]
+    pub ann_hidden: Option<Vec<usize>>,
+    /// Spiking actor hidden widths.
+    #[arg(long, value_delimiter = ',')]
+    pub snn_hidden: Option<Vec<usize>>,
+    /// Spiking timesteps T.
+    #[arg(long)]
+    pub timesteps: Option<usize>,
+    /// Encoder neurons per observation dimension.
+    #[arg(long)]
+    pub enc_pop: Option<usize>,
+    /// Output neurons per action dimension.
+    #[arg(long)]
+    pub dec_pop: Option<usize>,
+    /// DN θu sign: `plus` (authors' code) or `minus` (paper).
+    #[arg(long)]
+    pub dn_theta_u_sign: Option<String>,
+    /// Reset-path gradient: `through` (autograd, default) or `detached`.
+    #[arg(long)]
+    pub reset_grad: Option<String>,
+    /// Threads for the updates.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Metrics every N env steps.
+    #[arg(long)]
+    pub log_every: Option<u64>,
+    /// Checkpoint at the first episode end after every N env steps.
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+}
+
+impl TrainArgs {
+    /// The given flags as configuration keys (enum flags as their TOML spelling).
+    pub fn overrides(&self) -> anyhow::Result<toml::Table> {
+        let mut t = toml::Table::new();
+        let mut td3 = toml::Table::new();
+        macro_rules! put {
+            ($table:expr, $key:literal, $v:expr) => {
+                if let Some(v) = &$v {
+                    $table.insert($key.into(), toml::Value::try_from(v)?);
+                }
+            };
+        }
+        put!(t, "env", self.env);
+        put!(t, "actor", self.actor);
+        put!(t, "target", self.target);
+        put!(t, "seed", self.seed);
+        put!(t, "steps", self.steps);
+        put!(t, "start_steps", self.start_steps);
+        put!(t, "out", self.out);
+        put!(t, "eval_every", self.eval_every);
+        put!(t, "eval_episodes", self.eval_episodes);
+        put!(t, "expl_noise", self.expl_noise);
+        put!(t, "replay_size", self.replay_size);
+        put!(td3, "gamma", self.gamma);
+        put!(td3, "tau", self.tau);
+        put!(td3, "policy_noise", self.policy_noise);
+        put!(td3, "noise_clip", self.noise_clip);
+        put!(td3, "policy_freq", self.policy_freq);
+        put!(td3, "batch_size", self.batch_size);
+        put!(t, "actor_lr", self.actor_lr);
+        put!(t, "critic_lr", self.critic_lr);
+        put!(t, "proxy_lr", self.proxy_lr);
+        put!(t, "proxy_iters", self.proxy_iters);
+        put!(t, "proxy_hidden", self.proxy_hidden);
+        put!(t, "proxy_loss", self.proxy_loss);
+        put!(t, "critic_hidden", self.critic_hidden);
+        put!(t, "ann_hidden", self.ann_hidden);
+        put!(t, "snn_hidden", self.snn_hidden);
+        put!(t, "timesteps", self.timesteps);
+        put!(t, "enc_pop", self.enc_pop);
+        put!(t, "dec_pop", self.dec_pop);
+        put!(
+            t,
+            "dn_theta_u_sign",
+            self.dn_theta_u_sign.as_ref().map(|s| capitalise(s))
+        );
+        put!(t, "reset_grad", self.reset_grad);
+        put!(t, "threads", self.threads);
+        put!(t, "log_every", self.log_every);
+        put!(t, "checkpoint_every", self.checkpoint_every);
+        if !td3.is_empty() {
+            t.insert("td3".into(), toml::Value::Table(td3));
+        }
+        Ok(t)
+    }
+}
+
+/// snn-core's enums serialise by variant name (`Plus`); the flag takes `plus`.
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect())
+        .unwrap_or_default()
 }

@@ -126,18 +126,20 @@ impl TrainConfig {
             ActorKind::Clif | ActorKind::Dn => (vec![512, 512], 3e-3),
             ActorKind::Lif | ActorKind::Ann => (vec![512, 512], 1e-3),
         };
-        // sfujim's run_experiments.sh starts the pendulums after 1000 random steps.
-        let start_steps = if env.starts_with("InvertedDoublePendulum") {
-            1_000
+        // sfujim's run_experiments.sh starts the pendulums after 1000 random steps; the paper shows
+        // IDP over 5e4 steps, so its default budget is short (the others train for 1e6).
+        let idp = env.starts_with("InvertedDoublePendulum");
+        let (start_steps, steps) = if idp {
+            (1_000, 30_000)
         } else {
-            25_000
+            (25_000, 1_000_000)
         };
         TrainConfig {
             env: env.to_string(),
             actor,
             target,
             seed: 0,
-            steps: 1_000_000,
+            steps,
             start_steps,
             eval_every: 5_000,
             eval_episodes: 10,
@@ -161,13 +163,89 @@ impl TrainConfig {
             threads: 2,
             log_every: 1_000,
             checkpoint_every: 50_000,
-            out: PathBuf::from(format!(
-                "runs/{}-{}-{}-s0",
-                method_name(actor, target),
-                short_env(env),
-                0
-            )),
+            out: default_out(env, actor, target, 0),
         }
+    }
+
+    /// Resolves a configuration: the paper's defaults for the env/actor/target named by the
+    /// overrides, the file, or the defaults (IDP, PT-LIF); then the file's keys; then `overrides`.
+    pub fn resolve(
+        file: Option<&str>,
+        overrides: &toml::Table,
+    ) -> Result<TrainConfig, ConfigError> {
+        let file: toml::Table = match file {
+            Some(text) => toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?,
+            None => toml::Table::new(),
+        };
+        let pick = |key: &str| overrides.get(key).or_else(|| file.get(key)).cloned();
+        let env = match pick("env") {
+            Some(v) => v.as_str().ok_or(ConfigError::Type("env"))?.to_string(),
+            None => "InvertedDoublePendulum-v4".to_string(),
+        };
+        let actor: ActorKind = match pick("actor") {
+            Some(v) => v.try_into().map_err(|_| ConfigError::Type("actor"))?,
+            None => ActorKind::Lif,
+        };
+        let target: TargetKind = match pick("target") {
+            Some(v) => v.try_into().map_err(|_| ConfigError::Type("target"))?,
+            None => TargetKind::Proxy,
+        };
+        let base = TrainConfig::paper(&env, actor, target);
+        let mut table =
+            toml::Table::try_from(&base).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let explicit_out = overrides.contains_key("out") || file.contains_key("out");
+        for (k, v) in file.into_iter().chain(overrides.clone()) {
+            merge(&mut table, k, v);
+        }
+        let mut cfg: TrainConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
+        if !explicit_out {
+            cfg.out = default_out(&cfg.env, cfg.actor, cfg.target, cfg.seed);
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = [
+            ("td3.batch_size", self.td3.batch_size as u64),
+            ("td3.policy_freq", self.td3.policy_freq),
+            ("eval_every", self.eval_every),
+            ("log_every", self.log_every),
+            ("checkpoint_every", self.checkpoint_every),
+            ("replay_size", self.replay_size as u64),
+            ("timesteps", self.timesteps as u64),
+            ("threads", self.threads as u64),
+            ("proxy_iters", self.proxy_iters as u64),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(ConfigError::Invalid(format!("{name} must be at least 1")));
+        }
+        if self.timesteps > 255 {
+            return Err(ConfigError::Invalid(
+                "timesteps must be at most 255 (the model file keeps spike counts in a byte)"
+                    .into(),
+            ));
+        }
+        for (name, x) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("proxy_lr", self.proxy_lr),
+        ] {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(ConfigError::Invalid(format!(
+                    "{name} must be a positive number, got {x}"
+                )));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.td3.tau) || !(0.0..=1.0).contains(&self.td3.gamma) {
+            return Err(ConfigError::Invalid(
+                "tau and gamma must lie in [0, 1]".into(),
+            ));
+        }
+        Ok(())
     }
 
     /// Short method name, e.g. `pt-lif`, `lif`, `ann`, `pn-ann`.
@@ -187,4 +265,40 @@ pub fn method_name(actor: ActorKind, target: TargetKind) -> String {
 
 fn short_env(env: &str) -> String {
     env.trim_end_matches("-v4").to_lowercase()
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// TOML syntax or a key/value that does not fit the configuration.
+    #[error("configuration: {0}")]
+    Parse(String),
+    /// A value of the wrong type.
+    #[error("configuration: `{0}` has the wrong type")]
+    Type(&'static str),
+    /// A value out of range.
+    #[error("configuration: {0}")]
+    Invalid(String),
+}
+
+/// Merges `v` into `table[k]`, recursing into sub-tables so `[td3] tau = …` keeps the other keys.
+fn merge(table: &mut toml::Table, k: String, v: toml::Value) {
+    match (table.get_mut(&k), v) {
+        (Some(toml::Value::Table(dst)), toml::Value::Table(src)) => {
+            for (k2, v2) in src {
+                merge(dst, k2, v2);
+            }
+        }
+        (_, v) => {
+            table.insert(k, v);
+        }
+    }
+}
+
+fn default_out(env: &str, actor: ActorKind, target: TargetKind, seed: u64) -> PathBuf {
+    PathBuf::from(format!(
+        "runs/{}-{}-s{seed}",
+        method_name(actor, target),
+        short_env(env)
+    ))
 }

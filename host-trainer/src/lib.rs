@@ -3,7 +3,9 @@
 pub mod checkpoint;
 pub mod config;
 pub mod env;
+pub mod export;
 pub mod nn;
+pub mod plot;
 pub mod replay;
 pub mod spiking;
 pub mod td3;

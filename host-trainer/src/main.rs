@@ -7,11 +7,17 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use anyhow::Context;
-use clap::{CommandFactory, Parser};
+use clap::Parser;
+use host_trainer::config::TrainConfig;
 use host_trainer::env::{self, ReplayInput};
+use host_trainer::export;
+use host_trainer::train::{self, RunControl};
 use serde::Serialize;
+use snn_core::WeightFormat;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use cli::{Cli, Command};
+use cli::{Cli, Command, Quant, TrainArgs};
 
 /// One output line of `env-replay`.
 #[derive(Serialize)]
@@ -43,13 +49,140 @@ fn env_replay(name: &str, input: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn train(args: &TrainArgs) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let handler_stop = Arc::clone(&stop);
+    ctrlc::set_handler(move || {
+        if handler_stop.swap(true, Ordering::Relaxed) {
+            eprintln!("\nsecond Ctrl-C: exiting without a checkpoint");
+            std::process::exit(130);
+        }
+        eprintln!("\nCtrl-C: checkpointing at the end of this episode (Ctrl-C again to quit now)");
+    })
+    .context("installing the Ctrl-C handler")?;
+    let ctl = RunControl {
+        progress: !args.no_progress,
+        stop: &stop,
+        halt_after: None,
+    };
+    let (summary, dir) = match &args.resume {
+        Some(dir) => (train::resume(dir, &ctl)?, dir.clone()),
+        None => {
+            let file = match &args.config {
+                Some(p) => Some(
+                    fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+                ),
+                None => None,
+            };
+            let cfg = TrainConfig::resolve(file.as_deref(), &args.overrides()?)?;
+            println!(
+                "training {} on {} (seed {}): {} random + {} training steps into {}",
+                cfg.method(),
+                cfg.env,
+                cfg.seed,
+                cfg.start_steps,
+                cfg.steps,
+                cfg.out.display()
+            );
+            (train::train(&cfg, &ctl)?, cfg.out.clone())
+        }
+    };
+    let best = summary
+        .evals
+        .iter()
+        .map(|e| e.return_mean)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let last = summary.evals.last().map_or(f64::NAN, |e| e.return_mean);
+    println!(
+        "{} after {} env steps: last evaluation {last:.1}, best {best:.1}; {:.1} env steps/s with updates",
+        if summary.interrupted {
+            "stopped"
+        } else {
+            "done"
+        },
+        summary.steps,
+        summary.train_steps_per_s
+    );
+    println!("logs and checkpoint in {}", dir.display());
+    Ok(())
+}
+
+fn write_json_report(path: &Path, r: &export::ExportReport) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(r)? + "\n";
+    train::write_atomic(path, text.as_bytes())?;
+    println!("report in {}", path.display());
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::EnvReplay { env, input }) => env_replay(&env, &input),
-        None => {
-            println!("host-trainer: no subcommand given.\n");
-            Cli::command().print_help()?;
+        Some(Command::Train(args)) => train(&args),
+        Some(Command::Eval { run, episodes }) => {
+            let (returns, lens) = train::evaluate_run(&run, episodes)?;
+            let (m, sd) = train::mean_std(&returns);
+            let mean_len = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+            println!(
+                "{}: return {m:.1} ± {sd:.1} over {episodes} episodes (mean length {mean_len:.0})",
+                run.display()
+            );
+            println!("returns: {returns:?}");
             Ok(())
         }
+        Some(Command::Plot { runs, out }) => {
+            for c in host_trainer::plot::plot(&runs, &out)? {
+                let best = c
+                    .points
+                    .iter()
+                    .map(|p| p.1)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                println!(
+                    "{} {}: {} run(s), {} evaluations, best mean return {best:.1}",
+                    c.env,
+                    c.method,
+                    c.runs,
+                    c.points.len()
+                );
+            }
+            println!(
+                "wrote {} and {}",
+                out.display(),
+                out.with_extension("svg").display()
+            );
+            Ok(())
+        }
+        Some(Command::Export {
+            run,
+            out,
+            quant,
+            episodes,
+        }) => {
+            let format = match quant {
+                Quant::I16 => WeightFormat::I16,
+                Quant::I8 => WeightFormat::I8,
+            };
+            let r = export::export(&run, &out, format, episodes)?;
+            let ((fm, fs), (qm, qs)) = r.summary();
+            println!(
+                "wrote {} ({} bytes, {quant:?} weights)",
+                out.display(),
+                r.file_bytes
+            );
+            println!("f32 actor:         return {fm:.1} ± {fs:.1} over {episodes} episodes");
+            println!("fixed-point actor: return {qm:.1} ± {qs:.1} on the same episodes");
+            println!(
+                "per inference: {:.0} SOPs, firing {:?}, {:.2} nJ (dense ANN of the same shape: {:.2} nJ)",
+                r.sops_per_inference,
+                r.firing_rates
+                    .iter()
+                    .map(|x| (x * 1000.0).round() / 1000.0)
+                    .collect::<Vec<_>>(),
+                r.snn_nj,
+                r.ann_nj
+            );
+            write_json_report(&out.with_extension("json"), &r)
+        }
+        // The main job: the default training run.
+        None => train(&TrainArgs::default()),
     }
 }

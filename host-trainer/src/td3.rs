@@ -13,6 +13,8 @@ use rand_distr::{Distribution, StandardNormal};
 
 /// An actor network TD3 can train: deterministic forward, backward from ∂L/∂a, flat parameters.
 pub trait Actor: Clone + Send {
+    /// Whether the actor spreads a batch over threads itself (then its products run single-threaded).
+    const SPLITS_BATCH: bool;
     /// Actions (`rows × act_dim`) for observations (`rows × obs_dim`).
     fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32];
     /// Parameter gradients of `Σ d_act · a` for the last forward pass.
@@ -28,6 +30,7 @@ pub trait Actor: Clone + Send {
 }
 
 impl Actor for MlpActor {
+    const SPLITS_BATCH: bool = true;
     fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
         MlpActor::forward(self, g, obs)
     }
@@ -43,9 +46,14 @@ impl Actor for MlpActor {
     fn firing_rates(&self) -> Vec<f32> {
         Vec::new()
     }
+    fn set_threads(&mut self, threads: usize) {
+        // Two half-batches on two cores beat splitting each 256-row product (measured in nn_step).
+        self.set_data_parallel(threads > 1);
+    }
 }
 
 impl Actor for SpikingActor {
+    const SPLITS_BATCH: bool = false;
     fn forward(&mut self, _: &dyn Gemm, obs: &[f32]) -> &[f32] {
         SpikingActor::forward(self, obs)
     }
@@ -223,6 +231,7 @@ pub struct Td3<A: Actor> {
     low: Vec<f32>,
     high: Vec<f32>,
     kernels: Kernels,
+    threads: usize,
     batch: Batch,
     next_action: Vec<f32>,
     y: Vec<f32>,
@@ -246,8 +255,9 @@ impl<A: Actor> Td3<A> {
     ) -> Self {
         critic.set_concurrent(threads > 1);
         actor.set_threads(threads);
-        if let Target::Polyak(t) = &mut target {
-            t.set_threads(threads);
+        match &mut target {
+            Target::Polyak(t) => t.set_threads(threads),
+            Target::Proxy(p) => p.net.set_data_parallel(threads > 1),
         }
         let actor_adam = Adam::new(actor.params().len(), actor_lr);
         let critic_adam = Adam::new(critic.params.len(), critic_lr);
@@ -266,6 +276,7 @@ impl<A: Actor> Td3<A> {
             low: low.to_vec(),
             high: high.to_vec(),
             kernels: Kernels::for_threads(threads),
+            threads,
             batch: Batch::new(n, obs_dim, act_dim),
             next_action: vec![0.0; n * act_dim],
             y: vec![0.0; n],
@@ -287,6 +298,7 @@ impl<A: Actor> Td3<A> {
     pub fn train_step<R: Rng + ?Sized>(&mut self, replay: &ReplayBuffer, rng: &mut R) -> StepStats {
         self.total_it += 1;
         let k = self.kernels;
+        let ka = self.actor_kernel();
         let act_dim = self.low.len();
         let mut stats = StepStats::default();
 
@@ -296,9 +308,9 @@ impl<A: Actor> Td3<A> {
             Target::Proxy(proxy) => {
                 for _ in 0..proxy.iters.max(1) {
                     replay.sample(rng, &mut self.batch);
-                    let out = self.actor.forward(&k.wide, &self.batch.obs);
+                    let out = self.actor.forward(&ka, &self.batch.obs);
                     self.snn_out.copy_from_slice(out);
-                    stats.proxy_loss = Some(proxy.step(&k.wide, &self.batch.obs, &self.snn_out));
+                    stats.proxy_loss = Some(proxy.step(&k.narrow, &self.batch.obs, &self.snn_out));
                 }
             }
             Target::Polyak(_) => replay.sample(rng, &mut self.batch),
@@ -306,8 +318,8 @@ impl<A: Actor> Td3<A> {
 
         // Target action with clipped smoothing noise: a' = clip(π'(s') + clip(ε, −c, c), bounds).
         let next = match &mut self.target {
-            Target::Proxy(proxy) => proxy.net.forward(&k.wide, &self.batch.next_obs),
-            Target::Polyak(actor_target) => actor_target.forward(&k.wide, &self.batch.next_obs),
+            Target::Proxy(proxy) => proxy.net.forward(&k.narrow, &self.batch.next_obs),
+            Target::Polyak(actor_target) => actor_target.forward(&ka, &self.batch.next_obs),
         };
         self.next_action.copy_from_slice(next);
         let (sigma, clip) = (self.hyper.policy_noise, self.hyper.noise_clip);
@@ -335,14 +347,18 @@ impl<A: Actor> Td3<A> {
         stats.critic_loss =
             self.critic
                 .loss_backward(&k.narrow, &self.batch.obs, &self.batch.action, &self.y);
-        self.critic_adam.step(&mut self.critic.params);
+        if self.threads > 1 {
+            self.critic_adam.step_two_threads(&mut self.critic.params);
+        } else {
+            self.critic_adam.step(&mut self.critic.params);
+        }
 
         // Delayed actor update and Polyak targets.
         if self.total_it.is_multiple_of(self.hyper.policy_freq) {
-            let a = self.actor.forward(&k.wide, &self.batch.obs);
+            let a = self.actor.forward(&ka, &self.batch.obs);
             let (loss, d_act) = self.critic.actor_loss_grad(&k.narrow, &self.batch.obs, a);
             stats.actor_loss = Some(loss);
-            self.actor.backward(&k.wide, d_act);
+            self.actor.backward(&ka, d_act);
             self.actor_adam.step(self.actor.params_mut());
             let tau = self.hyper.tau;
             self.critic_target
@@ -359,13 +375,22 @@ impl<A: Actor> Td3<A> {
 
     /// MSE between the target policy's and the online actor's actions on the last batch (Fig. 2(d)).
     pub fn target_gap(&mut self) -> f32 {
-        let k = self.kernels;
-        let online = self.actor.forward(&k.wide, &self.batch.obs).to_vec();
+        let (k, ka) = (self.kernels, self.actor_kernel());
+        let online = self.actor.forward(&ka, &self.batch.obs).to_vec();
         let target = match &mut self.target {
-            Target::Proxy(proxy) => proxy.net.forward(&k.wide, &self.batch.obs),
-            Target::Polyak(actor_target) => actor_target.forward(&k.wide, &self.batch.obs),
+            Target::Proxy(proxy) => proxy.net.forward(&k.narrow, &self.batch.obs),
+            Target::Polyak(actor_target) => actor_target.forward(&ka, &self.batch.obs),
         };
         crate::nn::mse_loss(target, &online)
+    }
+
+    /// The kernel for the actor's products: single-threaded when the actor splits batches itself.
+    fn actor_kernel(&self) -> GemmKernel {
+        if A::SPLITS_BATCH {
+            self.kernels.narrow
+        } else {
+            self.kernels.wide
+        }
     }
 
     /// Deterministic action for one observation (evaluation, and exploration before noise).

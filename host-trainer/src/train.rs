@@ -636,3 +636,24 @@ fn run_loop<A: Actor>(
 fn to_f32(x: &[f64]) -> Vec<f32> {
     x.iter().map(|&v| v as f32).collect()
 }
+
+/// Evaluates the actor of the run in `dir` (from its checkpoint) on `episodes` episodes, seed+100.
+pub fn evaluate_run(dir: &Path, episodes: usize) -> Result<(Vec<f64>, Vec<usize>)> {
+    let ck = Checkpoint::load(&dir.join(CHECKPOINT))?;
+    let cfg = &ck.meta.config;
+    fn run<A: Actor>(
+        mut td3: Td3<A>,
+        ck: &Checkpoint,
+        episodes: usize,
+    ) -> Result<(Vec<f64>, Vec<usize>)> {
+        let cfg = &ck.meta.config;
+        restore_params(ck, "actor", &mut td3.actor.params_mut().values)?;
+        evaluate(&cfg.env, cfg.seed + 100, episodes, &mut |o, a| {
+            a.copy_from_slice(td3.act(o))
+        })
+    }
+    match spiking_config(cfg) {
+        Some(_) => run(build_spiking(cfg)?, &ck, episodes),
+        None => run(build_ann(cfg)?, &ck, episodes),
+    }
+}

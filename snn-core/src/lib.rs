@@ -23,6 +23,8 @@ pub mod fixmath;
 pub mod model;
 pub mod network;
 pub mod neuron;
+#[cfg(any(feature = "dsp", test))]
+mod packed;
 pub mod scalar;
 mod tables;
 #[cfg(feature = "std")]

@@ -7,8 +7,9 @@
 use crate::encoder::{squash_f32, squash_q16, stimulation_f32, stimulation_q16};
 use crate::fixmath::tanh_q16;
 use crate::model::{Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
+
 use crate::neuron::{Dynamics, NeuronKind, encoder_step};
-use crate::scalar::{Q16, Q16_FRAC, Scalar, shift_round};
+use crate::scalar::{Q16, Q16_FRAC, Scalar};
 
 /// How presynaptic spikes are turned into input currents.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,12 +101,28 @@ pub trait Numeric {
     type S: Scalar;
     /// Accumulator of weighted spike sums.
     type Acc: Copy + Default;
-    /// Adds the weight rows of the presynaptic neurons listed in `spikes` to the accumulators.
-    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [Self::Acc]);
+    /// Per-layer constants worked out once, when an actor is built.
+    type Plan: Copy + Default + core::fmt::Debug;
+    /// The zero accumulator (a constant, so workspaces can be built in a `const` context).
+    const ACC_ZERO: Self::Acc;
+    /// Works out the per-layer constants of `layer`.
+    fn plan(layer: &Layer<'_>) -> Self::Plan;
+    /// Sets `acc[k]` to the sum of row entries `k` of the presynaptic neurons listed in `spikes`.
+    fn sum_rows(layer: &Layer<'_>, plan: &Self::Plan, spikes: &[u16], acc: &mut [Self::Acc]);
     /// Adds `flag[j] · row_j` for every presynaptic neuron, spiking or not.
     fn add_dense(layer: &Layer<'_>, flags: &[u8], acc: &mut [Self::Acc]);
-    /// Input current of neuron `k` from its accumulator: bias plus the scaled sum.
-    fn current(layer: &Layer<'_>, k: usize, acc: Self::Acc) -> Self::S;
+    /// Input current of every neuron, bias plus the scaled sum, in neuron order.
+    fn currents<'a>(
+        layer: &'a Layer<'_>,
+        plan: &'a Self::Plan,
+        acc: &'a [Self::Acc],
+    ) -> impl Iterator<Item = Self::S> + 'a;
+    /// One LIF step, [`Dynamics::lif`]; returns the spike. A path may compute it more cheaply
+    /// as long as the bits are the same for every `v_decay` in [0, 1] (what models may hold).
+    #[inline(always)]
+    fn lif(d: &Dynamics<Self::S>, v: &mut Self::S, input: Self::S) -> bool {
+        d.lif(v, input).spike
+    }
     /// Squashes observations and computes every encoder neuron's stimulation.
     fn stimulate(model: &Model<'_>, obs: &[Self::S], out: &mut [Self::S]);
     /// Rate decoder: `a = centre + half·tanh(Σ w·count/T + b)`.
@@ -130,8 +147,62 @@ pub struct Bounds<S> {
 pub struct F32Path;
 
 /// The integer path: Q15.16 state, i16/i8 weights, i32 accumulators.
+///
+/// With the `dsp` feature, layers whose sums provably fit an i16 use packed i16 accumulation
+/// instead (see `packed.rs` for the overflow argument); the results are the same bit for bit.
 #[derive(Clone, Copy, Debug)]
 pub struct FixedPath;
+
+/// Per-layer constants of the fixed-point path.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FixedPlan {
+    /// How an accumulator is brought to Q15.16.
+    rescale: Rescale,
+    /// Whether the packed i16 kernel may run this layer.
+    #[cfg(feature = "dsp")]
+    narrow: bool,
+}
+
+/// `crate::scalar::shift_round(x, r)` for one fixed `r`, in i32 arithmetic only.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Rescale {
+    /// Right shift with round-half-up (0 for none).
+    right: u32,
+    /// Saturating left shift (used when `right` is 0).
+    left: u32,
+}
+
+impl Rescale {
+    /// The rescale of `shift_round(·, r)`, for `r` in −31..=31.
+    fn new(r: i32) -> Self {
+        if r > 0 {
+            Rescale {
+                right: r as u32,
+                left: 0,
+            }
+        } else {
+            Rescale {
+                right: 0,
+                left: r.unsigned_abs(),
+            }
+        }
+    }
+
+    /// Same value as `shift_round`, which widens to i64 for the rounding carry and the clamp.
+    #[inline(always)]
+    fn apply(self, x: i32) -> i32 {
+        if self.right > 0 {
+            // floor((x + 2^(r−1)) / 2^r) = (x >> r) + bit r−1 of x: the carry cannot overflow.
+            (x >> self.right) + ((x >> (self.right - 1)) & 1)
+        } else if x > i32::MAX >> self.left {
+            i32::MAX
+        } else if x < i32::MIN >> self.left {
+            i32::MIN
+        } else {
+            x << self.left
+        }
+    }
+}
 
 /// 2^−shift exactly, for shift ≤ MAX_SHIFT.
 #[inline(always)]
@@ -158,9 +229,20 @@ fn row<T>(w: &[T], j: usize, n: usize) -> &[T] {
 impl Numeric for F32Path {
     type S = f32;
     type Acc = f32;
+    /// The weight scale 2^−shift (1 for f32 weights).
+    type Plan = f32;
+    const ACC_ZERO: f32 = 0.0;
 
-    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [f32]) {
+    fn plan(layer: &Layer<'_>) -> f32 {
+        match layer.weights {
+            Weights::F32(_) => 1.0,
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => pow2_neg(shift),
+        }
+    }
+
+    fn sum_rows(layer: &Layer<'_>, _: &f32, spikes: &[u16], acc: &mut [f32]) {
         let n = layer.outputs;
+        acc[..n].fill(0.0);
         match layer.weights {
             Weights::F32(w) => event_rows(w, spikes, n, acc, |a, &w| *a += w),
             Weights::I16 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as f32),
@@ -189,14 +271,18 @@ impl Numeric for F32Path {
         }
     }
 
-    #[inline(always)]
-    fn current(layer: &Layer<'_>, k: usize, acc: f32) -> f32 {
-        match layer.weights {
-            Weights::F32(_) => layer.bias[k] + acc,
-            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => {
-                layer.bias[k] + acc * pow2_neg(shift)
-            }
-        }
+    fn currents<'a>(
+        layer: &'a Layer<'_>,
+        plan: &'a f32,
+        acc: &'a [f32],
+    ) -> impl Iterator<Item = f32> + 'a {
+        let scaled = !matches!(layer.weights, Weights::F32(_));
+        // f32 weights are used as stored: no multiplication by 1.0, so no rounding step either.
+        layer
+            .bias
+            .iter()
+            .zip(acc)
+            .map(move |(&b, &a)| if scaled { b + a * *plan } else { b + a })
     }
 
     fn stimulate(model: &Model<'_>, obs: &[f32], out: &mut [f32]) {
@@ -246,9 +332,34 @@ impl Numeric for F32Path {
 impl Numeric for FixedPath {
     type S = Q16;
     type Acc = i32;
+    type Plan = FixedPlan;
+    const ACC_ZERO: i32 = 0;
 
-    fn add_rows(layer: &Layer<'_>, spikes: &[u16], acc: &mut [i32]) {
+    fn plan(layer: &Layer<'_>) -> FixedPlan {
+        let shift = match layer.weights {
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => shift as i32,
+            Weights::F32(_) => Q16_FRAC as i32,
+        };
+        FixedPlan {
+            rescale: Rescale::new(shift - Q16_FRAC as i32),
+            #[cfg(feature = "dsp")]
+            narrow: crate::packed::fits_i16(&layer.weights, layer.outputs),
+        }
+    }
+
+    #[cfg_attr(not(feature = "dsp"), allow(unused_variables))]
+    fn sum_rows(layer: &Layer<'_>, plan: &FixedPlan, spikes: &[u16], acc: &mut [i32]) {
         let n = layer.outputs;
+        #[cfg(feature = "dsp")]
+        if plan.narrow {
+            match layer.weights {
+                Weights::I16 { w, .. } => crate::packed::sum_rows(w, n, spikes, acc),
+                Weights::I8 { w, .. } => crate::packed::sum_rows(w, n, spikes, acc),
+                Weights::F32(_) => {}
+            }
+            return;
+        }
+        acc[..n].fill(0);
         match layer.weights {
             Weights::I16 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as i32),
             Weights::I8 { w, .. } => event_rows(w, spikes, n, acc, |a, &w| *a += w as i32),
@@ -275,14 +386,28 @@ impl Numeric for FixedPath {
         }
     }
 
+    fn currents<'a>(
+        layer: &'a Layer<'_>,
+        plan: &'a FixedPlan,
+        acc: &'a [i32],
+    ) -> impl Iterator<Item = Q16> + 'a {
+        let r = plan.rescale;
+        layer
+            .bias_q
+            .iter()
+            .zip(acc)
+            .map(move |(&b, &a)| Q16::from_bits(b).add(Q16::from_bits(r.apply(a))))
+    }
+
     #[inline(always)]
-    fn current(layer: &Layer<'_>, k: usize, acc: i32) -> Q16 {
-        let shift = match layer.weights {
-            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => shift as i32,
-            Weights::F32(_) => Q16_FRAC as i32,
-        };
-        let scaled = shift_round(acc, shift - Q16_FRAC as i32);
-        Q16::from_bits(layer.bias_q[k]).add(Q16::from_bits(scaled))
+    fn lif(d: &Dynamics<Q16>, v: &mut Q16, input: Q16) -> bool {
+        // Q16::mul clamps the i64 product to i32. With 0 ≤ λ ≤ 1 (2^16 in Q15.16, checked when
+        // the model is loaded) |λ·v| ≤ |v|, so the clamp never acts and is left out here.
+        let decayed = (d.v_decay.to_bits() as i64 * v.to_bits() as i64) >> Q16_FRAC;
+        let h = Q16::from_bits(decayed as i32).add(input);
+        let spike = h > d.v_th;
+        *v = if spike { Q16::ZERO } else { h };
+        spike
     }
 
     fn stimulate(model: &Model<'_>, obs: &[Q16], out: &mut [Q16]) {
@@ -349,11 +474,11 @@ pub struct Workspace<N: Numeric, const STATE: usize, const WIDTH: usize> {
 }
 
 impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WIDTH> {
-    /// A zeroed workspace (usable as a `static` initialiser).
-    pub fn new() -> Self {
+    /// A zeroed workspace; `const`, so it can initialise a `static`.
+    pub const fn new() -> Self {
         Workspace {
-            state: [N::S::default(); STATE],
-            acc: [N::Acc::default(); WIDTH],
+            state: [<N::S as Scalar>::ZERO; STATE],
+            acc: [N::ACC_ZERO; WIDTH],
             spikes: [[0; WIDTH]; 2],
             flags: [0; WIDTH],
             counts: [0; WIDTH],
@@ -380,6 +505,7 @@ pub struct Actor<'m, 'b, N: Numeric> {
     enc_threshold: N::S,
     bounds: Bounds<N::S>,
     kernel: Kernel,
+    plans: [N::Plan; MAX_LAYERS],
 }
 
 /// The f32 reference actor.
@@ -401,12 +527,17 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
             bounds.centre[k] = N::constant(0.5 * (lo + hi));
             bounds.half[k] = N::constant(0.5 * (hi - lo));
         }
+        let mut plans = [N::Plan::default(); MAX_LAYERS];
+        for (p, layer) in plans.iter_mut().zip(&model.layers) {
+            *p = N::plan(layer);
+        }
         Ok(Actor {
             model,
             dynamics: Dynamics::new(&h.neuron),
             enc_threshold: N::constant(h.enc_threshold),
             bounds,
             kernel: Kernel::Event,
+            plans,
         })
     }
 
@@ -495,10 +626,11 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                 let n = layer.outputs;
                 counters.sops += (n_in * n) as u64;
                 let acc = &mut acc[..n];
-                acc.fill(N::Acc::default());
+                let plan = &self.plans[l];
                 match self.kernel {
-                    Kernel::Event => N::add_rows(layer, &cur[..n_in], acc),
+                    Kernel::Event => N::sum_rows(layer, plan, &cur[..n_in], acc),
                     Kernel::Dense => {
+                        acc.fill(N::ACC_ZERO);
                         let flags = &mut flags[..layer.inputs];
                         flags.fill(0);
                         for &j in &cur[..n_in] {
@@ -509,7 +641,7 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                 }
                 let st = &mut neuron_state[base..base + words * n];
                 base += words * n;
-                let n_fired = self.update_layer(layer, acc, st, nxt);
+                let n_fired = self.update_layer(layer, plan, acc, st, nxt);
                 counters.spikes[l + 1] += n_fired as u32;
                 if l + 1 == n_layers {
                     for &k in &nxt[..n_fired] {
@@ -530,50 +662,111 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
     fn update_layer(
         &self,
         layer: &Layer<'_>,
+        plan: &N::Plan,
         acc: &[N::Acc],
         st: &mut [N::S],
         fired: &mut [u16],
     ) -> usize {
         let n = layer.outputs;
         let d = &self.dynamics;
+        let input = N::currents(layer, plan, &acc[..n]);
+        let fired = &mut fired[..n];
         let mut count = 0usize;
+        // Branch-free: every index is written, and only kept when the neuron fired.
         let mut emit = |k: usize, spike: bool| {
             fired[count] = k as u16;
             count += spike as usize;
         };
         match d.kind {
             NeuronKind::Lif => {
-                for (k, v) in st.iter_mut().enumerate() {
-                    emit(k, d.lif(v, N::current(layer, k, acc[k])).spike);
+                for (k, (v, i)) in st[..n].iter_mut().zip(input).enumerate() {
+                    emit(k, N::lif(d, v, i));
                 }
             }
             NeuronKind::Clif => {
                 let (c, v) = st.split_at_mut(n);
-                for k in 0..n {
-                    emit(
-                        k,
-                        d.clif(&mut c[k], &mut v[k], N::current(layer, k, acc[k]))
-                            .spike,
-                    );
+                for (k, ((c, v), i)) in c.iter_mut().zip(&mut v[..n]).zip(input).enumerate() {
+                    emit(k, d.clif(c, v, i).spike);
                 }
             }
             NeuronKind::Dn => {
                 let (c, rest) = st.split_at_mut(n);
                 let (v, u) = rest.split_at_mut(n);
-                for k in 0..n {
-                    emit(
-                        k,
-                        d.dn(
-                            &mut c[k],
-                            &mut v[k],
-                            &mut u[k],
-                            N::current(layer, k, acc[k]),
-                        )
-                        .spike,
-                    );
+                let cvu = c.iter_mut().zip(v.iter_mut()).zip(&mut u[..n]);
+                for (k, (((c, v), u), i)) in cvu.zip(input).enumerate() {
+                    emit(k, d.dn(c, v, u, i).spike);
                 }
             }
         }
         count
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{FixedPath, Numeric, Rescale};
+    use crate::neuron::{Dynamics, NeuronKind, NeuronParams};
+    use crate::scalar::{Q16, shift_round};
+
+    /// Deterministic values over the whole i32 range (xorshift32).
+    fn values(n: usize) -> impl Iterator<Item = i32> {
+        let mut x = 0x1234_5678u32;
+        (0..n).map(move |_| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x as i32
+        })
+    }
+
+    #[test]
+    fn fixed_lif_equals_dynamics_lif() {
+        let edges = [0, 1, -1, i32::MAX, i32::MIN, 1 << 16, -(1 << 16)];
+        let vs: Vec<i32> = edges.into_iter().chain(values(300)).collect();
+        let inputs: Vec<i32> = edges.into_iter().chain(values(301).skip(1)).collect();
+        for decay in [0.0, 1.0 / 65536.0, 0.5, 0.75, 0.999, 1.0] {
+            let mut p = NeuronParams::reference(NeuronKind::Lif);
+            p.v_decay = decay;
+            let d = Dynamics::<Q16>::new(&p);
+            for &v in &vs {
+                for &i in &inputs {
+                    let (mut a, mut b) = (Q16::from_bits(v), Q16::from_bits(v));
+                    let want = d.lif(&mut a, Q16::from_bits(i)).spike;
+                    assert_eq!(FixedPath::lif(&d, &mut b, Q16::from_bits(i)), want);
+                    assert_eq!(a, b, "v = {v}, input = {i}, decay = {decay}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rescale_equals_shift_round() {
+        let mut xs = vec![
+            0,
+            1,
+            -1,
+            2,
+            -2,
+            3,
+            -3,
+            i32::MAX,
+            i32::MIN,
+            i32::MAX - 1,
+            i32::MIN + 1,
+        ];
+        for b in 0..31 {
+            for d in [-1, 0, 1] {
+                xs.push((1i32 << b).wrapping_add(d));
+                xs.push((-(1i32 << b)).wrapping_add(d));
+                xs.push((3i32 << b.min(29)).wrapping_add(d));
+            }
+        }
+        xs.extend(values(2000));
+        for r in -16..=8 {
+            let rs = Rescale::new(r);
+            for &x in &xs {
+                assert_eq!(rs.apply(x), shift_round(x, r), "x = {x}, r = {r}");
+            }
+        }
     }
 }

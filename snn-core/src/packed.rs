@@ -157,6 +157,121 @@ fn lanes(x: u32) -> (i32, i32) {
     (x as i16 as i32, x as i32 >> 16)
 }
 
+/// One spike of an 8-neuron i8 block: row address, two weight words, four SXTAB16.
+#[cfg(all(feature = "dsp", target_arch = "arm"))]
+macro_rules! step_i8x8 {
+    () => {
+        concat!(
+            "ldrh {j}, [{s}], #2\n",
+            "mla {j}, {j}, {n}, {base}\n",
+            "ldr {x}, [{j}]\n",
+            "ldr {j}, [{j}, #4]\n",
+            "sxtab16 {a0}, {a0}, {x}\n",
+            "sxtab16 {a1}, {a1}, {x}, ror #8\n",
+            "sxtab16 {a2}, {a2}, {j}\n",
+            "sxtab16 {a3}, {a3}, {j}, ror #8\n",
+        )
+    };
+}
+
+/// One spike of a 4-neuron i8 block.
+#[cfg(all(feature = "dsp", target_arch = "arm"))]
+macro_rules! step_i8x4 {
+    () => {
+        concat!(
+            "ldrh {j}, [{s}], #2\n",
+            "mla {j}, {j}, {n}, {base}\n",
+            "ldr {x}, [{j}]\n",
+            "sxtab16 {a0}, {a0}, {x}\n",
+            "sxtab16 {a1}, {a1}, {x}, ror #8\n",
+        )
+    };
+}
+
+/// One spike of an 8-neuron i16 block: row address, four weight words, four SADD16.
+#[cfg(all(feature = "dsp", target_arch = "arm"))]
+macro_rules! step_i16x8 {
+    () => {
+        concat!(
+            "ldrh {j}, [{s}], #2\n",
+            "mla {j}, {j}, {n}, {base}\n",
+            "ldr {x}, [{j}]\n",
+            "sadd16 {a0}, {a0}, {x}\n",
+            "ldr {x}, [{j}, #4]\n",
+            "sadd16 {a1}, {a1}, {x}\n",
+            "ldr {x}, [{j}, #8]\n",
+            "sadd16 {a2}, {a2}, {x}\n",
+            "ldr {j}, [{j}, #12]\n",
+            "sadd16 {a3}, {a3}, {j}\n",
+        )
+    };
+}
+
+/// One spike of a 4-neuron i16 block.
+#[cfg(all(feature = "dsp", target_arch = "arm"))]
+macro_rules! step_i16x4 {
+    () => {
+        concat!(
+            "ldrh {j}, [{s}], #2\n",
+            "mla {j}, {j}, {n}, {base}\n",
+            "ldr {x}, [{j}]\n",
+            "ldr {j}, [{j}, #4]\n",
+            "sadd16 {a0}, {a0}, {x}\n",
+            "sadd16 {a1}, {a1}, {j}\n",
+        )
+    };
+}
+
+/// Runs `$step` once per spike (one step first if the count is odd, then pairs per loop turn, so
+/// the loop's compare and branch are paid once per two spikes), over the accumulators given.
+///
+/// Every asm block reads only weight words at row `j`, offset `first`, for `j` in `spikes`, which
+/// the caller guarantees are inside `w`, and writes nothing but registers.
+#[cfg(all(feature = "dsp", target_arch = "arm"))]
+macro_rules! spike_loop {
+    ($step:ident, $spikes:expr, $n:expr, $base:expr, $($a:ident),+) => {{
+        let spikes: &[u16] = $spikes;
+        let mut s = spikes.as_ptr();
+        // SAFETY: one past the last element of `spikes`.
+        let end = unsafe { s.add(spikes.len()) };
+        if spikes.len() % 2 == 1 {
+            // SAFETY: see the macro's docs; `s` points at the first spike.
+            unsafe {
+                core::arch::asm!(
+                    $step!(),
+                    s = inout(reg) s,
+                    n = in(reg) $n,
+                    base = in(reg) $base,
+                    j = out(reg) _,
+                    x = out(reg) _,
+                    $($a = inout(reg) $a,)+
+                    options(pure, readonly, nostack),
+                );
+            }
+        }
+        if s != end {
+            // SAFETY: see the macro's docs; an even number of spikes is left from `s` to `end`.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    $step!(),
+                    $step!(),
+                    "cmp {s}, {end}",
+                    "bne 2b",
+                    s = inout(reg) s => _,
+                    end = in(reg) end,
+                    n = in(reg) $n,
+                    base = in(reg) $base,
+                    j = out(reg) _,
+                    x = out(reg) _,
+                    $($a = inout(reg) $a,)+
+                    options(pure, readonly, nostack),
+                );
+            }
+        }
+    }};
+}
+
 /// Packed sums of neurons `first..first + 2·WORDS` (i8 weights, SXTAB16 lane order).
 ///
 /// # Safety
@@ -169,63 +284,13 @@ unsafe fn block_i8<const WORDS: usize>(
     first: usize,
     spikes: &[u16],
 ) -> [u32; WORDS] {
-    use core::arch::asm;
     let (mut a0, mut a1, mut a2, mut a3) = (0u32, 0u32, 0u32, 0u32);
-    let s = spikes.as_ptr();
-    // SAFETY: the caller guarantees len ≥ 1, so end is one past the last element.
-    let end = unsafe { s.add(spikes.len()) };
     // SAFETY: first < n ≤ w.len() per the caller's contract.
     let base = unsafe { w.as_ptr().add(first) };
-    // SAFETY (both blocks): reads only the 2·WORDS bytes at row j, offset `first`, for each j in
-    // `spikes`, which the caller guarantees are inside `w`; writes nothing but registers.
     if WORDS == 4 {
-        unsafe {
-            asm!(
-                "2:",
-                "ldrh {j}, [{s}], #2",
-                "mla {j}, {j}, {n}, {base}",
-                "ldr {x}, [{j}]",
-                "ldr {j}, [{j}, #4]",
-                "sxtab16 {a0}, {a0}, {x}",
-                "sxtab16 {a1}, {a1}, {x}, ror #8",
-                "sxtab16 {a2}, {a2}, {j}",
-                "sxtab16 {a3}, {a3}, {j}, ror #8",
-                "cmp {s}, {end}",
-                "bne 2b",
-                s = inout(reg) s => _,
-                end = in(reg) end,
-                n = in(reg) n,
-                base = in(reg) base,
-                j = out(reg) _,
-                x = out(reg) _,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                a2 = inout(reg) a2,
-                a3 = inout(reg) a3,
-                options(pure, readonly, nostack),
-            );
-        }
+        spike_loop!(step_i8x8, spikes, n, base, a0, a1, a2, a3);
     } else {
-        unsafe {
-            asm!(
-                "2:",
-                "ldrh {j}, [{s}], #2",
-                "mla {j}, {j}, {n}, {base}",
-                "ldr {j}, [{j}]",
-                "sxtab16 {a0}, {a0}, {j}",
-                "sxtab16 {a1}, {a1}, {j}, ror #8",
-                "cmp {s}, {end}",
-                "bne 2b",
-                s = inout(reg) s => _,
-                end = in(reg) end,
-                n = in(reg) n,
-                base = in(reg) base,
-                j = out(reg) _,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                options(pure, readonly, nostack),
-            );
-        }
+        spike_loop!(step_i8x4, spikes, n, base, a0, a1);
     }
     let all = [a0, a1, a2, a3];
     core::array::from_fn(|i| all[i])
@@ -243,68 +308,15 @@ unsafe fn block_i16<const WORDS: usize>(
     first: usize,
     spikes: &[u16],
 ) -> [u32; WORDS] {
-    use core::arch::asm;
     let (mut a0, mut a1, mut a2, mut a3) = (0u32, 0u32, 0u32, 0u32);
-    let s = spikes.as_ptr();
-    // SAFETY: the caller guarantees len ≥ 1, so end is one past the last element.
-    let end = unsafe { s.add(spikes.len()) };
     // SAFETY: first < n ≤ w.len() per the caller's contract.
     let base = unsafe { w.as_ptr().add(first) };
+    // Row stride in bytes.
     let stride = 2 * n;
-    // SAFETY (both blocks): reads only the 2·WORDS halfwords at row j, offset `first`, for each j
-    // in `spikes`, which the caller guarantees are inside `w`; writes nothing but registers.
     if WORDS == 4 {
-        unsafe {
-            asm!(
-                "2:",
-                "ldrh {j}, [{s}], #2",
-                "mla {j}, {j}, {stride}, {base}",
-                "ldr {x}, [{j}]",
-                "sadd16 {a0}, {a0}, {x}",
-                "ldr {x}, [{j}, #4]",
-                "sadd16 {a1}, {a1}, {x}",
-                "ldr {x}, [{j}, #8]",
-                "sadd16 {a2}, {a2}, {x}",
-                "ldr {j}, [{j}, #12]",
-                "sadd16 {a3}, {a3}, {j}",
-                "cmp {s}, {end}",
-                "bne 2b",
-                s = inout(reg) s => _,
-                end = in(reg) end,
-                stride = in(reg) stride,
-                base = in(reg) base,
-                j = out(reg) _,
-                x = out(reg) _,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                a2 = inout(reg) a2,
-                a3 = inout(reg) a3,
-                options(pure, readonly, nostack),
-            );
-        }
+        spike_loop!(step_i16x8, spikes, stride, base, a0, a1, a2, a3);
     } else {
-        unsafe {
-            asm!(
-                "2:",
-                "ldrh {j}, [{s}], #2",
-                "mla {j}, {j}, {stride}, {base}",
-                "ldr {x}, [{j}]",
-                "ldr {j}, [{j}, #4]",
-                "sadd16 {a0}, {a0}, {x}",
-                "sadd16 {a1}, {a1}, {j}",
-                "cmp {s}, {end}",
-                "bne 2b",
-                s = inout(reg) s => _,
-                end = in(reg) end,
-                stride = in(reg) stride,
-                base = in(reg) base,
-                j = out(reg) _,
-                x = out(reg) _,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                options(pure, readonly, nostack),
-            );
-        }
+        spike_loop!(step_i16x4, spikes, stride, base, a0, a1);
     }
     let all = [a0, a1, a2, a3];
     core::array::from_fn(|i| all[i])
@@ -389,7 +401,11 @@ mod tests {
                 .collect();
             let w16: Vec<i16> = w8.iter().map(|&x| x as i16 * 97).collect();
             let spikes: Vec<u16> = (0..inputs as u16).filter(|j| j % 3 != 1).collect();
-            let want8 = reference(&w8.iter().map(|&x| x as i32).collect::<Vec<_>>(), n, &spikes);
+            let want8 = reference(
+                &w8.iter().map(|&x| x as i32).collect::<Vec<_>>(),
+                n,
+                &spikes,
+            );
             let want16 = reference(
                 &w16.iter().map(|&x| x as i32).collect::<Vec<_>>(),
                 n,
