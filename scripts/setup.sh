@@ -77,12 +77,18 @@ install_qemu() {
 
 build_firmware() {
     local elf="$root/firmware/target/thumbv7em-none-eabihf/release/hil-firmware"
+    local dsp_elf="$root/firmware/target/dsp/thumbv7em-none-eabihf/release/hil-firmware"
     command -v cargo >/dev/null || fail "cargo is needed to build the firmware"
     # cargo rebuilds only what changed; SNN_MODEL is cleared so the ELF embeds the golden lif_i16 the tests expect.
     step "building the firmware (firmware/, release, embedded model snn-core/tests/golden/lif_i16.snn)"
     (cd "$root/firmware" && env -u SNN_MODEL cargo build --release --quiet) \
         || fail "the firmware did not build (cd firmware && cargo build --release)"
     [[ -f "$elf" ]] || fail "the firmware build produced no $elf"
+    # The dsp build has its own target directory, so neither build invalidates the other.
+    step "building the dsp firmware (--features dsp, firmware/target/dsp, for firmware-sim bench)"
+    (cd "$root/firmware" && env -u SNN_MODEL cargo build --release --quiet --features dsp --target-dir target/dsp) \
+        || fail "the dsp firmware did not build (cd firmware && cargo build --release --features dsp --target-dir target/dsp)"
+    [[ -f "$dsp_elf" ]] || fail "the dsp firmware build produced no $dsp_elf"
 }
 
 install_mujoco

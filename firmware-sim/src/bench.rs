@@ -94,6 +94,24 @@ pub fn random_spec(seed: u64, shape: Shape) -> ModelSpec {
     }
 }
 
+/// `spec` with every weight scaled by 0.03 but one per layer at 1.0, which sets the i16 scale.
+///
+/// Its i16 sums provably fit an i16 (the random models' do not), so the `dsp` firmware runs its
+/// SADD16 kernel on it: the bench's check of that kernel against the host. Firing is low.
+pub fn small_weights(mut spec: ModelSpec) -> ModelSpec {
+    for layer in &mut spec.layers {
+        layer.weights.iter_mut().for_each(|w| *w *= 0.03);
+        layer.weights[0] = 1.0;
+    }
+    spec
+}
+
+/// The Hopper shape with [`small_weights`] (named for the table).
+const HOPPER_SMALL: Shape = Shape {
+    name: "Hopper small-w",
+    ..HOPPER
+};
+
 /// Observations in the range MuJoCo tasks produce, as Q15.16 bits.
 pub fn random_obs(rng: &mut ChaCha8Rng, n: usize) -> Vec<i32> {
     (0..n)
@@ -189,33 +207,39 @@ pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, B
         None
     };
     let mut rows = Vec::new();
-    for shape in [HOPPER, ANT] {
-        for format in [WeightFormat::I16, WeightFormat::I8] {
-            let bytes = random_spec(seed, shape)
-                .to_bytes(format)
-                .map_err(BenchError::Model)?;
-            qemu.load_model(&bytes)?;
-            if let Some(d) = dsp.as_mut() {
-                d.load_model(&bytes)?;
-            }
-            let mut host = HostMcu::new(&bytes);
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
-            let obs: Vec<Vec<i32>> = (0..samples)
-                .map(|_| random_obs(&mut rng, shape.obs))
-                .collect();
-            let mut config = Config {
-                shape,
-                format,
-                model_bytes: bytes.len(),
-                obs: &obs,
-                host: &mut host,
-            };
-            for kernel in [BenchKernel::Dense, BenchKernel::Event] {
-                rows.push(config.measure(&mut qemu, kernel)?);
-            }
-            if let Some(d) = dsp.as_mut() {
-                rows.push(config.measure(d, BenchKernel::EventDsp)?);
-            }
+    let cases = [HOPPER, ANT]
+        .into_iter()
+        .flat_map(|shape| [(shape, WeightFormat::I16), (shape, WeightFormat::I8)])
+        .chain(dsp.is_some().then_some((HOPPER_SMALL, WeightFormat::I16)));
+    for (shape, format) in cases {
+        let spec = random_spec(seed, shape);
+        let spec = if shape.name == HOPPER_SMALL.name {
+            small_weights(spec)
+        } else {
+            spec
+        };
+        let bytes = spec.to_bytes(format).map_err(BenchError::Model)?;
+        qemu.load_model(&bytes)?;
+        if let Some(d) = dsp.as_mut() {
+            d.load_model(&bytes)?;
+        }
+        let mut host = HostMcu::new(&bytes);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
+        let obs: Vec<Vec<i32>> = (0..samples)
+            .map(|_| random_obs(&mut rng, shape.obs))
+            .collect();
+        let mut config = Config {
+            shape,
+            format,
+            model_bytes: bytes.len(),
+            obs: &obs,
+            host: &mut host,
+        };
+        for kernel in [BenchKernel::Dense, BenchKernel::Event] {
+            rows.push(config.measure(&mut qemu, kernel)?);
+        }
+        if let Some(d) = dsp.as_mut() {
+            rows.push(config.measure(d, BenchKernel::EventDsp)?);
         }
     }
     Ok(rows)

@@ -63,10 +63,13 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 #[entry]
 fn main() -> ! {
     let builtin = snn_core::include_model!(concat!(env!("OUT_DIR"), "/model.snn"));
-    // SAFETY: `main` runs once and is the only code that names UPLOAD, so this is the sole
-    // reference to it for the program's lifetime.
     #[cfg(not(feature = "embedded-only"))]
-    let upload = unsafe { &mut (*&raw mut UPLOAD).0 };
+    let upload = {
+        let upload = &raw mut UPLOAD;
+        // SAFETY: `main` runs once and is the only code that names UPLOAD, so this is the sole
+        // reference to it for the program's lifetime.
+        unsafe { &mut (*upload).0 }
+    };
     // No buffer: every upload is refused as too large for capacity 0.
     #[cfg(feature = "embedded-only")]
     let upload: &mut [u8] = &mut [];
@@ -77,9 +80,12 @@ fn main() -> ! {
     let mut ws = hil_link::ControllerWorkspace::new();
     #[cfg(not(feature = "embedded-only"))]
     let ws = &mut ws;
-    // SAFETY: as for UPLOAD, `main` holds the only reference to WORKSPACE.
     #[cfg(feature = "embedded-only")]
-    let ws = unsafe { &mut *&raw mut WORKSPACE };
+    let ws = {
+        let ws = &raw mut WORKSPACE;
+        // SAFETY: as for UPLOAD, `main` holds the only reference to WORKSPACE.
+        unsafe { &mut *ws }
+    };
     match SemihostingFifo::open(c"to-mcu.fifo", c"from-mcu.fifo") {
         Ok(fifo) => {
             let mut link = server::Link::<_, FRAME, READ>::new(fifo);

@@ -215,9 +215,20 @@ fn pow2_neg(shift: u8) -> f32 {
 fn event_rows<W, A>(w: &[W], spikes: &[u16], n: usize, acc: &mut [A], add: impl Fn(&mut A, &W)) {
     let acc = &mut acc[..n];
     for &j in spikes {
-        acc.iter_mut()
-            .zip(row(w, j as usize, n))
-            .for_each(|(a, w)| add(a, w));
+        let row = row(w, j as usize, n);
+        // Four lanes per turn: one induction variable and offset addressing for both arrays
+        // (the plain zip left the i8 loop with extra pointer arithmetic on Cortex-M4).
+        let mut a4 = acc.chunks_exact_mut(4);
+        let mut w4 = row.chunks_exact(4);
+        for (a, w) in (&mut a4).zip(&mut w4) {
+            add(&mut a[0], &w[0]);
+            add(&mut a[1], &w[1]);
+            add(&mut a[2], &w[2]);
+            add(&mut a[3], &w[3]);
+        }
+        for (a, w) in a4.into_remainder().iter_mut().zip(w4.remainder()) {
+            add(a, w);
+        }
     }
 }
 
