@@ -4,13 +4,22 @@
 //! this process, [`QemuMcu`] runs the real Cortex-M4F firmware (`firmware/`) under QEMU and talks
 //! to it over the hil-link protocol on two FIFOs. Both answer the same requests with the same
 //! bits; only the cost they report differs (host nanoseconds vs guest instructions).
+//!
+//! [`hil`] closes the loop with the MuJoCo task: ADC and PWM quantisation ([`plant`]), seeded
+//! link and sensor faults ([`faults`]), and the `firmware-sim run` report ([`report`]).
 
 pub mod bench;
 pub mod controller;
+pub mod faults;
 pub mod footprint;
+pub mod hil;
 pub mod host;
+pub mod plant;
 pub mod qemu;
+pub mod report;
 
 pub use controller::{Controller, ControllerError, Cost, Inference};
+pub use hil::{Hil, HilConfig, HilError, InProcessLink, Link};
 pub use host::HostMcu;
 pub use qemu::{LinkStats, QemuConfig, QemuMcu};
+pub use report::{Backend, RunOptions, RunReport};

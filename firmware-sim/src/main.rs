@@ -1,9 +1,11 @@
 //! `firmware-sim`: hardware-in-the-loop tools for the exported spiking actor.
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::bench::{self, HIDDEN};
+use firmware_sim::faults::FaultConfig;
 use firmware_sim::footprint::footprint;
 use firmware_sim::qemu::QemuConfig;
+use firmware_sim::report::{self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, RunOptions};
 use snn_core::WeightFormat;
 use std::path::{Path, PathBuf};
 
@@ -25,6 +27,11 @@ enum Cmd {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// Runs the exported actor in a hardware-in-the-loop loop with the MuJoCo task.
+    ///
+    /// Episode e starts from env.reset(Some(seed + e)); the float actor (same model file,
+    /// unquantised observations, no faults) runs on the same seeds for comparison.
+    Run(RunArgs),
     /// Prints the .text/.rodata/.data/.bss sizes of a firmware ELF.
     Footprint {
         /// The ELF (default: the one ./scripts/setup.sh builds).
@@ -46,6 +53,56 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The exported model (i16 or i8 weights).
+    #[arg(long)]
+    model: PathBuf,
+    /// Gymnasium task id.
+    #[arg(long, default_value = "InvertedDoublePendulum-v4")]
+    env: String,
+    /// Controller backend.
+    #[arg(long, value_enum, default_value_t = BackendArg::Host)]
+    backend: BackendArg,
+    /// Episodes.
+    #[arg(long, default_value_t = 5)]
+    episodes: usize,
+    /// Base seed: episode e uses seed + e.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// ADC resolution in bits, 1..=16; 0 sends unquantised Q15.16 observations.
+    #[arg(long, default_value_t = DEFAULT_OBS_BITS)]
+    obs_bits: u8,
+    /// ADC full scale (±): one value for every channel or one per channel, comma-separated
+    /// (default: ±1 for IDP's position/sin/cos channels, ±10 for velocities and forces).
+    #[arg(long, value_delimiter = ',')]
+    obs_range: Option<Vec<f64>>,
+    /// PWM resolution in bits (signed, 2..=16); 0 applies the Q15.16 action as it is.
+    #[arg(long, default_value_t = DEFAULT_ACT_BITS)]
+    act_bits: u8,
+    /// Control periods between an observation and the application of its command.
+    #[arg(long, default_value_t = 0)]
+    latency: usize,
+    /// Probability that a sensor frame is lost.
+    #[arg(long, default_value_t = 0.0)]
+    drop_rate: f64,
+    /// Probability that a sensor frame has one byte flipped on the wire.
+    #[arg(long, default_value_t = 0.0)]
+    corrupt_rate: f64,
+    /// Standard deviation of Gaussian sensor noise, in observation units.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Host,
+    Qemu,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -75,8 +132,105 @@ fn print_footprint(elf: &Path) -> Result<()> {
     Ok(())
 }
 
+fn run(args: RunArgs) -> Result<()> {
+    let backend = match args.backend {
+        BackendArg::Host => Backend::Host,
+        BackendArg::Qemu => Backend::Qemu,
+    };
+    let opts = RunOptions {
+        episodes: args.episodes,
+        seed: args.seed,
+        obs_bits: (args.obs_bits != 0).then_some(args.obs_bits),
+        obs_range: args.obs_range,
+        act_bits: (args.act_bits != 0).then_some(args.act_bits),
+        latency: args.latency,
+        faults: FaultConfig {
+            noise: args.noise,
+            drop_rate: args.drop_rate,
+            corrupt_rate: args.corrupt_rate,
+        },
+        ..RunOptions::new(&args.model, &args.env, backend)
+    };
+    let r = report::run(&opts)?;
+    let bits = |b: Option<u8>| b.map_or("unquantised".to_owned(), |b| format!("{b} bit"));
+    let s = &r.settings;
+    println!(
+        "{} on {} ({:?} backend): ADC {} over ±{:?}, PWM {}, latency {}, noise {}, drop {}, corrupt {}",
+        r.model.display(),
+        r.env,
+        r.backend,
+        bits(s.obs_bits),
+        s.obs_range,
+        bits(s.act_bits),
+        s.latency,
+        s.faults.noise,
+        s.faults.drop_rate,
+        s.faults.corrupt_rate
+    );
+    println!("| seed | HIL return | steps | float return | steps | dropped | rejected |");
+    println!("|---|---|---|---|---|---|---|");
+    for e in &r.episodes {
+        println!(
+            "| {} | {:.1} | {} | {:.1} | {} | {} | {} |",
+            e.seed, e.hil_return, e.hil_steps, e.float_return, e.float_steps, e.dropped, e.rejected
+        );
+    }
+    println!(
+        "mean: HIL {:.1}, float {:.1} ({:+.2} %)",
+        r.hil_mean,
+        r.float_mean,
+        100.0 * r.relative_difference
+    );
+    let p = &r.per_inference;
+    match (p.instructions, p.host_ns) {
+        (Some(i), _) => println!(
+            "per inference: {i:.0} guest instructions (max {})",
+            p.max_instructions.unwrap_or(0)
+        ),
+        (_, Some(ns)) => println!("per inference: {:.1} µs host time", ns / 1000.0),
+        _ => {}
+    }
+    println!(
+        "per inference: spikes {:?}, {:.0} SOPs, {:.2} nJ (dense ANN of the same shape {:.2} nJ)",
+        p.spikes
+            .iter()
+            .map(|s| s.round() as u64)
+            .collect::<Vec<_>>(),
+        p.sops,
+        p.snn_nj,
+        p.ann_nj
+    );
+    println!(
+        "link: {:.1} B/step to the controller, {:.1} B/step back; {} frames dropped, {} rejected",
+        r.link.tx_bytes_per_step,
+        r.link.rx_bytes_per_step,
+        r.link.frames_dropped,
+        r.link.frames_rejected
+    );
+    match &r.footprint {
+        Some(f) => println!(
+            "firmware {}: .text {} B, .rodata {} B, .data {} B, .bss {} B (flash {} B, static RAM {} B)",
+            f.elf.display(),
+            f.text,
+            f.rodata,
+            f.data,
+            f.bss,
+            f.flash,
+            f.ram
+        ),
+        None => println!("firmware footprint: no ELF built (run ./scripts/setup.sh)"),
+    }
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&r)?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        println!("report in {}", path.display());
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Cmd::Run(args) => run(args)?,
         Cmd::Bench { samples, seed } => {
             let config = QemuConfig::locate()?;
             let rows = bench::run(&config, samples, seed)?;

@@ -1,0 +1,411 @@
+//! `firmware-sim run`: HIL episodes next to the float actor's, and what they cost.
+//!
+//! Seeding: episode `e` of a run with seed `S` starts from `env.reset(Some(S + e))` for both the
+//! HIL loop and the float actor, and its faults draw from a ChaCha8 stream seeded with `S + e`,
+//! so an episode's result does not depend on how many episodes ran before it.
+
+use crate::controller::Controller;
+use crate::faults::FaultConfig;
+use crate::footprint::footprint;
+use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
+use crate::host::HostMcu;
+use crate::plant::{Adc, Pwm, default_obs_range};
+use crate::qemu::{QemuConfig, QemuMcu};
+use host_trainer::env::{self, Env};
+use serde::Serialize;
+use snn_core::{AlignedBuf, Counters, EnergyModel, F32Actor, F32Path, Model, Workspace};
+use std::path::{Path, PathBuf};
+
+/// Default ADC resolution: a typical microcontroller's 12-bit converter.
+pub const DEFAULT_OBS_BITS: u8 = 12;
+/// Default PWM resolution: a 16-bit timer run at a 12-bit period.
+pub const DEFAULT_ACT_BITS: u8 = 12;
+/// Neuron-state words and width of the float actor's workspace (any 256-256 task actor fits).
+const STATE: usize = 16_384;
+const WIDTH: usize = 4_096;
+
+/// Which controller runs the actor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Backend {
+    /// snn-core's fixed-point path in this process ([`HostMcu`]).
+    Host,
+    /// The Cortex-M4F firmware under QEMU ([`QemuMcu`]).
+    Qemu,
+}
+
+/// What `firmware-sim run` was asked to do.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The model file.
+    pub model: PathBuf,
+    /// Gymnasium task id.
+    pub env: String,
+    /// Controller backend.
+    pub backend: Backend,
+    /// Episodes.
+    pub episodes: usize,
+    /// Base seed (episode `e` uses `seed + e`).
+    pub seed: u64,
+    /// ADC bits (`None`: Q15.16 observations as they are).
+    pub obs_bits: Option<u8>,
+    /// ADC full scale per observation dimension (`None`: [`default_obs_range`]); one value
+    /// applies to every dimension.
+    pub obs_range: Option<Vec<f64>>,
+    /// PWM bits (`None`: the Q15.16 action as it is).
+    pub act_bits: Option<u8>,
+    /// Control periods of actuation latency.
+    pub latency: usize,
+    /// Injected faults.
+    pub faults: FaultConfig,
+    /// Where the QEMU backend finds QEMU and the firmware (`None`: [`QemuConfig::locate`]).
+    pub qemu: Option<QemuConfig>,
+}
+
+impl RunOptions {
+    /// Default quantisation and no faults for `model` on `env`.
+    pub fn new(model: impl Into<PathBuf>, env: &str, backend: Backend) -> Self {
+        RunOptions {
+            model: model.into(),
+            env: env.to_owned(),
+            backend,
+            episodes: 1,
+            seed: 0,
+            obs_bits: Some(DEFAULT_OBS_BITS),
+            obs_range: None,
+            act_bits: Some(DEFAULT_ACT_BITS),
+            latency: 0,
+            faults: FaultConfig::default(),
+            qemu: None,
+        }
+    }
+}
+
+/// The quantisation, latency and faults a run used.
+#[derive(Clone, Debug, Serialize)]
+pub struct Settings {
+    /// ADC bits (null: unquantised).
+    pub obs_bits: Option<u8>,
+    /// ADC full scale per dimension.
+    pub obs_range: Vec<f64>,
+    /// PWM bits (null: unquantised).
+    pub act_bits: Option<u8>,
+    /// Actuation latency in control periods.
+    pub latency: usize,
+    /// Injected faults.
+    pub faults: FaultConfig,
+}
+
+/// One episode of the HIL loop next to the float actor on the same seed.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeRow {
+    /// The env seed.
+    pub seed: u64,
+    /// HIL return.
+    pub hil_return: f64,
+    /// HIL episode length.
+    pub hil_steps: usize,
+    /// Float actor's return.
+    pub float_return: f64,
+    /// Float actor's episode length.
+    pub float_steps: usize,
+    /// Sensor frames lost.
+    pub dropped: u64,
+    /// Sensor frames rejected by the controller's checks.
+    pub rejected: u64,
+}
+
+/// Per-inference activity and cost, averaged over all answered sensor frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct PerInference {
+    /// Inferences measured.
+    pub inferences: u64,
+    /// Mean guest instructions (QEMU: SysTick ticks × 40); null on the host backend.
+    pub instructions: Option<f64>,
+    /// Largest guest instruction count; null on the host backend.
+    pub max_instructions: Option<u64>,
+    /// Mean wall-clock nanoseconds of the in-process inference; null on the QEMU backend.
+    pub host_ns: Option<f64>,
+    /// Mean spikes per population (encoder first).
+    pub spikes: Vec<f64>,
+    /// Mean synaptic operations.
+    pub sops: f64,
+    /// Estimated energy of the spiking actor (nJ, snn-core's `EnergyModel::PAPER`).
+    pub snn_nj: f64,
+    /// Estimated energy of a dense ANN of the same shape (nJ).
+    pub ann_nj: f64,
+}
+
+/// Link traffic.
+#[derive(Clone, Debug, Serialize)]
+pub struct LinkReport {
+    /// Request bytes per control step (lost frames included).
+    pub tx_bytes_per_step: f64,
+    /// Reply bytes per control step.
+    pub rx_bytes_per_step: f64,
+    /// Sensor frames lost on the wire.
+    pub frames_dropped: u64,
+    /// Sensor frames rejected by the controller's checks.
+    pub frames_rejected: u64,
+}
+
+/// Section sizes of the firmware ELF.
+#[derive(Clone, Debug, Serialize)]
+pub struct FootprintReport {
+    /// The ELF.
+    pub elf: PathBuf,
+    /// `.vector_table` + `.text` bytes.
+    pub text: u64,
+    /// `.rodata` bytes.
+    pub rodata: u64,
+    /// `.data` bytes.
+    pub data: u64,
+    /// `.bss` bytes.
+    pub bss: u64,
+    /// Flash bytes.
+    pub flash: u64,
+    /// Static RAM bytes.
+    pub ram: u64,
+}
+
+/// Everything `firmware-sim run` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    /// The model file.
+    pub model: PathBuf,
+    /// Gymnasium task id.
+    pub env: String,
+    /// Controller backend.
+    pub backend: Backend,
+    /// Base seed.
+    pub seed: u64,
+    /// How episodes are seeded.
+    pub seeding: &'static str,
+    /// Quantisation, latency, faults.
+    pub settings: Settings,
+    /// Per-episode returns.
+    pub episodes: Vec<EpisodeRow>,
+    /// Mean HIL return.
+    pub hil_mean: f64,
+    /// Mean float-actor return.
+    pub float_mean: f64,
+    /// (HIL − float) / |float| of the means.
+    pub relative_difference: f64,
+    /// Per-inference activity and cost.
+    pub per_inference: PerInference,
+    /// Link traffic.
+    pub link: LinkReport,
+    /// The firmware's footprint (null if the ELF is not built, host backend only).
+    pub footprint: Option<FootprintReport>,
+}
+
+/// The model file's bytes, validated.
+fn read_model(path: &Path) -> Result<AlignedBuf, HilError> {
+    let bytes = std::fs::read(path).map_err(|source| HilError::ReadModel {
+        path: path.to_owned(),
+        source,
+    })?;
+    let buf = AlignedBuf::new(&bytes);
+    buf.model().map_err(|source| HilError::Model {
+        path: path.to_owned(),
+        source,
+    })?;
+    Ok(buf)
+}
+
+/// The ADC full scales of `opts` for `obs_dim` channels: the task default, one value for all, or
+/// one per channel.
+fn obs_range(opts: &RunOptions, obs_dim: usize) -> Result<Vec<f64>, HilError> {
+    match &opts.obs_range {
+        None => Ok(default_obs_range(&opts.env, obs_dim)),
+        Some(r) if r.len() == 1 => Ok(vec![r[0]; obs_dim]),
+        Some(r) if r.len() == obs_dim => Ok(r.clone()),
+        Some(r) => Err(HilError::Config(format!(
+            "--obs-range has {} values; give 1 or {obs_dim}",
+            r.len()
+        ))),
+    }
+}
+
+fn check_dims(model: &Model<'_>, env: &dyn Env) -> Result<(), HilError> {
+    let h = &model.header;
+    if h.obs_dim as usize != env.obs_dim() || h.act_dim as usize != env.action_dim() {
+        return Err(HilError::Config(format!(
+            "model has {} observations and {} actions, {} has {} and {}",
+            h.obs_dim,
+            h.act_dim,
+            env.name(),
+            env.obs_dim(),
+            env.action_dim()
+        )));
+    }
+    Ok(())
+}
+
+/// The float actor's (return, length) from `env.reset(Some(seed))`, unquantised, no faults.
+pub fn float_episode(
+    model: &Model<'_>,
+    env: &mut dyn Env,
+    seed: u64,
+) -> Result<(f64, usize), HilError> {
+    let actor = F32Actor::new(model)?;
+    let mut ws = Box::new(Workspace::<F32Path, STATE, WIDTH>::new());
+    let mut counters = Counters::default();
+    let mut act = vec![0f32; env.action_dim()];
+    let mut obs: Vec<f32> = env.reset(Some(seed)).iter().map(|&x| x as f32).collect();
+    let (mut ret, mut steps) = (0.0, 0);
+    loop {
+        actor.infer(&mut ws, &obs, &mut act, &mut counters)?;
+        let r = env.step(&act)?;
+        ret += r.reward;
+        steps += 1;
+        if r.done() {
+            return Ok((ret, steps));
+        }
+        obs = r.obs_f32();
+    }
+}
+
+/// Builds the HIL loop of `opts` on its backend, with the model loaded on the controller.
+pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>), HilError> {
+    let buf = read_model(&opts.model)?;
+    let model = buf.model().map_err(|source| HilError::Model {
+        path: opts.model.clone(),
+        source,
+    })?;
+    check_dims(&model, env)?;
+    let range = obs_range(opts, env.obs_dim())?;
+    let config = HilConfig {
+        adc: Adc::new(opts.obs_bits, &range)?,
+        pwm: Pwm::new(opts.act_bits, env.action_low(), env.action_high())?,
+        latency: opts.latency,
+        faults: opts.faults,
+    };
+    let (link, elf): (Box<dyn Link>, Option<PathBuf>) = match opts.backend {
+        Backend::Host => {
+            let mut link = InProcessLink::new(HostMcu::new(buf.bytes()));
+            // A model the controller refuses is reported now rather than at the first step.
+            link.controller().status()?;
+            // The footprint of the firmware that would run it, when it is built.
+            let elf = QemuConfig::locate().ok().map(|c| c.elf);
+            (Box::new(link), elf)
+        }
+        Backend::Qemu => {
+            let qc = match &opts.qemu {
+                Some(c) => c.clone(),
+                None => QemuConfig::locate()?,
+            };
+            let mut mcu = QemuMcu::start(&qc)?;
+            mcu.load_model(buf.bytes())?;
+            (Box::new(mcu), Some(qc.elf))
+        }
+    };
+    Ok((Hil::new(link, config)?, elf))
+}
+
+/// Runs the HIL loop and the float actor on the same seeds and gathers the report.
+pub fn run(opts: &RunOptions) -> Result<RunReport, HilError> {
+    let mut env = env::make(&opts.env)?;
+    let (mut hil, elf) = build(opts, &*env)?;
+    let buf = read_model(&opts.model)?;
+    let model = buf.model().map_err(|source| HilError::Model {
+        path: opts.model.clone(),
+        source,
+    })?;
+    let mut rows = Vec::new();
+    let mut total = Episode::default();
+    for e in 0..opts.episodes {
+        let seed = opts.seed.wrapping_add(e as u64);
+        let ep = hil.episode(&mut *env, seed, false)?;
+        let (float_return, float_steps) = float_episode(&model, &mut *env, seed)?;
+        rows.push(EpisodeRow {
+            seed,
+            hil_return: ep.ret,
+            hil_steps: ep.steps,
+            float_return,
+            float_steps,
+            dropped: ep.dropped,
+            rejected: ep.rejected,
+        });
+        total.steps += ep.steps;
+        total.inferences += ep.inferences;
+        total.dropped += ep.dropped;
+        total.rejected += ep.rejected;
+        total.tx_bytes += ep.tx_bytes;
+        total.rx_bytes += ep.rx_bytes;
+        total.sops += ep.sops;
+        total.instructions += ep.instructions;
+        total.max_instructions = total.max_instructions.max(ep.max_instructions);
+        total.host_nanos += ep.host_nanos;
+        if total.spikes.len() < ep.spikes.len() {
+            total.spikes.resize(ep.spikes.len(), 0);
+        }
+        for (t, s) in total.spikes.iter_mut().zip(&ep.spikes) {
+            *t += s;
+        }
+    }
+    let n = total.inferences.max(1) as f64;
+    let sops = total.sops as f64 / n;
+    let energy = EnergyModel::PAPER.estimate(&Counters {
+        sops: sops.round() as u64,
+        dense_macs: model.dense_ann_macs(),
+        ..Counters::default()
+    });
+    let qemu = opts.backend == Backend::Qemu;
+    let per_inference = PerInference {
+        inferences: total.inferences,
+        instructions: qemu.then(|| total.instructions as f64 / n),
+        max_instructions: qemu.then_some(total.max_instructions),
+        host_ns: (!qemu).then(|| total.host_nanos as f64 / n),
+        spikes: total.spikes.iter().map(|&s| s as f64 / n).collect(),
+        sops,
+        snn_nj: energy.snn_nj,
+        ann_nj: energy.ann_nj,
+    };
+    let steps = total.steps.max(1) as f64;
+    let footprint = match elf {
+        Some(elf) => {
+            let f = footprint(&elf)?;
+            Some(FootprintReport {
+                elf,
+                text: f.text,
+                rodata: f.rodata,
+                data: f.data,
+                bss: f.bss,
+                flash: f.flash(),
+                ram: f.ram(),
+            })
+        }
+        None => None,
+    };
+    let mean =
+        |f: fn(&EpisodeRow) -> f64| rows.iter().map(f).sum::<f64>() / rows.len().max(1) as f64;
+    let (hil_mean, float_mean) = (mean(|r| r.hil_return), mean(|r| r.float_return));
+    let range = obs_range(opts, env.obs_dim())?;
+    Ok(RunReport {
+        model: opts.model.clone(),
+        env: opts.env.clone(),
+        backend: opts.backend,
+        seed: opts.seed,
+        seeding: "episode e: env.reset(Some(seed + e)) for the HIL loop and the float actor; \
+                  faults from ChaCha8 seeded with seed + e (stream 0x48494c)",
+        settings: Settings {
+            obs_bits: opts.obs_bits,
+            obs_range: range,
+            act_bits: opts.act_bits,
+            latency: opts.latency,
+            faults: opts.faults,
+        },
+        episodes: rows,
+        hil_mean,
+        float_mean,
+        relative_difference: (hil_mean - float_mean) / float_mean.abs().max(f64::MIN_POSITIVE),
+        per_inference,
+        link: LinkReport {
+            tx_bytes_per_step: total.tx_bytes as f64 / steps,
+            rx_bytes_per_step: total.rx_bytes as f64 / steps,
+            frames_dropped: total.dropped,
+            frames_rejected: total.rejected,
+        },
+        footprint,
+    })
+}
