@@ -285,15 +285,24 @@ impl SpikingActor {
         tr.rows = rows;
 
         let (mu, sigma) = (&p[self.enc_mu.clone()], &p[self.enc_sigma.clone()]);
-        for (b, o) in obs.chunks_exact(self.obs_dim).enumerate() {
-            for (i, &s) in o.iter().enumerate() {
-                let x = squash_f32(s);
-                tr.x[b * self.obs_dim + i] = x;
-                for n in i * pe..(i + 1) * pe {
-                    tr.stim[b * n_enc + n] = stimulation_f32(x, mu[n], sigma[n]);
+        let x = &mut tr.x[..rows * self.obs_dim];
+        x.iter_mut().zip(obs).for_each(|(x, &s)| *x = squash_f32(s));
+        // One exp per encoder neuron and row: worth both cores at batch size.
+        let od = self.obs_dim;
+        par_rows(
+            x,
+            od,
+            &mut tr.stim[..rows * n_enc],
+            n_enc,
+            self.threads,
+            &|x, stim| {
+                for (xr, sr) in x.chunks_exact(od).zip(stim.chunks_exact_mut(n_enc)) {
+                    for (n, a) in sr.iter_mut().enumerate() {
+                        *a = stimulation_f32(xr[n / pe], mu[n], sigma[n]);
+                    }
                 }
-            }
-        }
+            },
+        );
         // Encoder potentials are only needed during the forward pass: gradient scratch holds them.
         let v = &mut self.grad_a[..rows * n_enc];
         v.fill(0.0);
