@@ -117,12 +117,6 @@ pub trait Numeric {
         plan: &'a Self::Plan,
         acc: &'a [Self::Acc],
     ) -> impl Iterator<Item = Self::S> + 'a;
-    /// One LIF step, [`Dynamics::lif`]; returns the spike. A path may compute it more cheaply
-    /// as long as the bits are the same for every `v_decay` in [0, 1] (what models may hold).
-    #[inline(always)]
-    fn lif(d: &Dynamics<Self::S>, v: &mut Self::S, input: Self::S) -> bool {
-        d.lif(v, input).spike
-    }
     /// Squashes observations and computes every encoder neuron's stimulation.
     fn stimulate(model: &Model<'_>, obs: &[Self::S], out: &mut [Self::S]);
     /// Rate decoder: `a = centre + half·tanh(Σ w·count/T + b)`.
@@ -410,17 +404,6 @@ impl Numeric for FixedPath {
             .map(move |(&b, &a)| Q16::from_bits(b).add(Q16::from_bits(r.apply(a))))
     }
 
-    #[inline(always)]
-    fn lif(d: &Dynamics<Q16>, v: &mut Q16, input: Q16) -> bool {
-        // Q16::mul clamps the i64 product to i32. With 0 ≤ λ ≤ 1 (2^16 in Q15.16, checked when
-        // the model is loaded) |λ·v| ≤ |v|, so the clamp never acts and is left out here.
-        let decayed = (d.v_decay.to_bits() as i64 * v.to_bits() as i64) >> Q16_FRAC;
-        let h = Q16::from_bits(decayed as i32).add(input);
-        let spike = h > d.v_th;
-        *v = if spike { Q16::ZERO } else { h };
-        spike
-    }
-
     fn stimulate(model: &Model<'_>, obs: &[Q16], out: &mut [Q16]) {
         let f = model.fixed.as_ref().expect("checked by check_model");
         let pop = model.header.enc_pop as usize;
@@ -691,7 +674,7 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
         match d.kind {
             NeuronKind::Lif => {
                 for (k, (v, i)) in st[..n].iter_mut().zip(input).enumerate() {
-                    emit(k, N::lif(d, v, i));
+                    emit(k, d.lif(v, i).spike);
                 }
             }
             NeuronKind::Clif => {
@@ -715,9 +698,8 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
 
 #[cfg(test)]
 mod tests {
-    use super::{FixedPath, Numeric, Rescale};
-    use crate::neuron::{Dynamics, NeuronKind, NeuronParams};
-    use crate::scalar::{Q16, shift_round};
+    use super::Rescale;
+    use crate::scalar::shift_round;
 
     /// Deterministic values over the whole i32 range (xorshift32).
     fn values(n: usize) -> impl Iterator<Item = i32> {
@@ -728,26 +710,6 @@ mod tests {
             x ^= x << 5;
             x as i32
         })
-    }
-
-    #[test]
-    fn fixed_lif_equals_dynamics_lif() {
-        let edges = [0, 1, -1, i32::MAX, i32::MIN, 1 << 16, -(1 << 16)];
-        let vs: Vec<i32> = edges.into_iter().chain(values(300)).collect();
-        let inputs: Vec<i32> = edges.into_iter().chain(values(301).skip(1)).collect();
-        for decay in [0.0, 1.0 / 65536.0, 0.5, 0.75, 0.999, 1.0] {
-            let mut p = NeuronParams::reference(NeuronKind::Lif);
-            p.v_decay = decay;
-            let d = Dynamics::<Q16>::new(&p);
-            for &v in &vs {
-                for &i in &inputs {
-                    let (mut a, mut b) = (Q16::from_bits(v), Q16::from_bits(v));
-                    let want = d.lif(&mut a, Q16::from_bits(i)).spike;
-                    assert_eq!(FixedPath::lif(&d, &mut b, Q16::from_bits(i)), want);
-                    assert_eq!(a, b, "v = {v}, input = {i}, decay = {decay}");
-                }
-            }
-        }
     }
 
     #[test]

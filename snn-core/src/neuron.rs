@@ -166,7 +166,7 @@ impl<S: Scalar> Dynamics<S> {
     /// LIF: `H_t = λ·H_{t−1}·(1 − S_{t−1}) + I_t`, `S_t = [H_t > V_th]`, hard reset to 0.
     #[inline(always)]
     pub fn lif(&self, v: &mut S, input: S) -> Fired<S> {
-        let h = self.v_decay.mul(*v).add(input);
+        let h = self.v_decay.decay(*v).add(input);
         let spike = h > self.v_th;
         *v = if spike { S::ZERO } else { h };
         Fired { spike, h }
@@ -175,7 +175,7 @@ impl<S: Scalar> Dynamics<S> {
     /// CLIF: `C_t = α·C_{t−1} + I_t`, then the LIF membrane driven by C_t.
     #[inline(always)]
     pub fn clif(&self, c: &mut S, v: &mut S, input: S) -> Fired<S> {
-        *c = self.i_decay.mul(*c).add(input);
+        *c = self.i_decay.decay(*c).add(input);
         self.lif(v, *c)
     }
 
@@ -183,7 +183,7 @@ impl<S: Scalar> Dynamics<S> {
     /// then on a spike `V = V_reset`, `U += θs` (applied here, ahead of the next step).
     #[inline(always)]
     pub fn dn(&self, c: &mut S, v: &mut S, u: &mut S, input: S) -> Fired<S> {
-        *c = self.i_decay.mul(*c).add(input);
+        *c = self.i_decay.decay(*c).add(input);
         let dv = v.mul(*v).sub(*v).sub(*u).add(*c);
         let du = self.theta_v.mul(*v).add(self.theta_u.mul(*u));
         let h = v.add(dv);

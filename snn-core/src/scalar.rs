@@ -18,6 +18,12 @@ pub trait Scalar: Copy + PartialOrd + Default {
     fn sub(self, rhs: Self) -> Self;
     /// Product (fixed point: floor of the exact product, saturating).
     fn mul(self, rhs: Self) -> Self;
+    /// `self · x` for a leak factor `self` in [0, 1] (checked when a model is loaded): equal to
+    /// [`Scalar::mul`], but fixed point can skip the saturation, since |λ·x| ≤ |x|.
+    #[inline(always)]
+    fn decay(self, x: Self) -> Self {
+        self.mul(x)
+    }
     /// Converts a stored constant (round to nearest in fixed point; saturates).
     fn from_f32(x: f32) -> Self;
 }
@@ -57,6 +63,10 @@ impl Scalar for Q16 {
         let p = (self.to_bits() as i64 * rhs.to_bits() as i64) >> Q16_FRAC;
         Q16::from_bits(p.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
     }
+    #[inline(always)]
+    fn decay(self, x: Self) -> Self {
+        Q16::from_bits(((self.to_bits() as i64 * x.to_bits() as i64) >> Q16_FRAC) as i32)
+    }
     #[inline]
     fn from_f32(x: f32) -> Self {
         Q16::from_bits(f32_to_fixed_bits(x, Q16_FRAC))
@@ -89,5 +99,30 @@ pub fn shift_round(x: i32, r: i32) -> i32 {
         (x as i64)
             .wrapping_shl((-r) as u32)
             .clamp(i32::MIN as i64, i32::MAX as i64) as i32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decay_equals_mul_for_factors_in_the_unit_interval() {
+        let mut x = 0x1234_5678u32;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x as i32
+        };
+        let edges = [0, 1, -1, i32::MAX, i32::MIN, 1 << 16, -(1 << 16)];
+        let values: Vec<i32> = edges.into_iter().chain((0..2000).map(|_| next())).collect();
+        for lambda in [0, 1, 0x8000, 0xc000, 65_470, 1 << 16] {
+            let l = Q16::from_bits(lambda);
+            for &v in &values {
+                let v = Q16::from_bits(v);
+                assert_eq!(l.decay(v), l.mul(v), "λ = {lambda}, v = {v}");
+            }
+        }
     }
 }

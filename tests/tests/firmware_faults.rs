@@ -135,6 +135,9 @@ fn firmware_that_stops_answering_times_out() {
     mcu.set_timeout(Duration::from_millis(300));
     // SAFETY: signals our own child process.
     assert_eq!(unsafe { libc::kill(mcu.pid() as i32, libc::SIGSTOP) }, 0);
+    // SIGSTOP reaches QEMU's threads asynchronously; a request sent before all have stopped could
+    // still be answered, so wait until every thread is in state T.
+    wait_until_stopped(mcu.pid());
     let t = Instant::now();
     let err = mcu.sense(&obs()).unwrap_err();
     assert!(matches!(err, ControllerError::Timeout { .. }), "{err}");
@@ -283,4 +286,29 @@ fn firmware_survives_random_frames() {
         ),
         "{result:?}"
     );
+}
+
+/// Blocks until every thread of process `pid` is stopped (state `T` in /proc), at most 2 s.
+fn wait_until_stopped(pid: u32) {
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let all_stopped = || {
+        std::fs::read_dir(format!("/proc/{pid}/task")).is_ok_and(|tasks| {
+            tasks.flatten().all(|t| {
+                std::fs::read_to_string(t.path().join("stat"))
+                    .ok()
+                    .and_then(|st| {
+                        st.rsplit_once(") ")
+                            .map(|(_, rest)| rest.starts_with('T') || rest.starts_with('t'))
+                    })
+                    .unwrap_or(false)
+            })
+        })
+    };
+    while !all_stopped() {
+        assert!(
+            Instant::now() < deadline,
+            "QEMU did not stop within 2 s of SIGSTOP"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
 }
