@@ -1,11 +1,12 @@
 //! ms per TD3 update for PT-LIF (K = 3 and 1), vanilla LIF and ANN TD3, with FLOP counts.
 //!
-//! `cargo bench -p host-trainer --bench td3_update` (add `-- 1` for one thread only). Each update
-//! runs on a replay buffer of random transitions; times are medians over repeated updates.
+//! `cargo bench -p host-trainer --bench td3_update [-- THREADS [event|dense|auto]]` (defaults: 2
+//! threads, the trainer's `auto` spike products). Each update runs on a replay buffer of random
+//! transitions; times are medians over repeated updates.
 
-use host_trainer::nn::{MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
+use host_trainer::nn::{GemmKernel, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
 use host_trainer::replay::ReplayBuffer;
-use host_trainer::spiking::{SpikingActor, SpikingConfig};
+use host_trainer::spiking::{SpikeKernel, SpikingActor, SpikingConfig};
 use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -63,12 +64,18 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(2);
+    let kernel = match std::env::args().nth(2).as_deref() {
+        None | Some("auto") => SpikeKernel::Auto,
+        Some("event") => SpikeKernel::Event,
+        Some("dense") => SpikeKernel::Dense,
+        Some(other) => panic!("unknown spike kernel {other:?}: event, dense or auto"),
+    };
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
         .ok();
     println!(
-        "threads: {threads}; batch {N}; peak ~{:.0} GFLOP/s",
+        "threads: {threads}; batch {N}; spike products {kernel:?}; peak ~{:.0} GFLOP/s",
         46.7 * threads as f64
     );
     println!("| shape | method | ms / update | GFLOP / update | GFLOP/s |");
@@ -82,20 +89,35 @@ fn main() {
             TwinCritic::new(obs, act, &TD3_HIDDEN, N, &mut ChaCha8Rng::seed_from_u64(1)).unwrap()
         };
         let snn = || {
-            SpikingActor::new(
+            let mut a = SpikingActor::new(
                 obs,
                 bounds.clone(),
                 SpikingConfig::reference(NeuronKind::Lif),
                 N,
                 &mut ChaCha8Rng::seed_from_u64(2),
             )
-            .unwrap()
+            .unwrap();
+            // Freshly initialised layers barely fire; trained actors fire 20-50 % (IDP: 0.22,
+            // 0.25, 0.50). Scaled weights and biases give the products a trained actor's load.
+            for l in a.layers().to_vec() {
+                a.params.values[l.weight.clone()]
+                    .iter_mut()
+                    .for_each(|w| *w *= 2.0);
+                a.params.values[l.bias.clone()]
+                    .iter_mut()
+                    .for_each(|b| *b += 0.15);
+            }
+            a.set_spike_kernel(kernel);
+            a
         };
         // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
         // critic forward; actor and proxy as below; the actor step counts half (d = 2).
         let critic_sizes = [obs + act, 256, 256, 1];
         let critic_f = 2.0 * 3.0 * mlp_flops(&critic_sizes, N) + 2.0 * mlp_flops(&critic_sizes, N);
-        let s = snn();
+        let mut s = snn();
+        let probe: Vec<f32> = (0..N * obs).map(|_| rng.random_range(-2.0..2.0)).collect();
+        s.forward(&GemmKernel::rayon(threads), &probe);
+        println!("{name}: LIF firing per layer {:.2?}", s.firing_rates());
         let snn_fwd = s.forward_flops(N) as f64;
         let snn_step = snn_fwd + s.backward_flops(N) as f64 + 3.0 * mlp_flops(&critic_sizes, N);
         let proxy_sizes = [obs, PROXY_HIDDEN[0], PROXY_HIDDEN[1], act];

@@ -8,7 +8,7 @@
 //! straight-through encoder spikes (paper Eq. 15-16).
 
 use crate::nn::params::Init;
-use crate::nn::{Gemm, Linear, NnError, ParamBuf, ParamLayout, TanhScale};
+use crate::nn::{Dims, Gemm, Linear, MatRef, NnError, ParamBuf, ParamLayout, TanhScale};
 use rand::Rng;
 use snn_core::encoder::{
     REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean, squash_f32, stimulation_f32,
@@ -26,6 +26,25 @@ pub enum ResetGrad {
     /// Reset treated as a constant, as hand-written BPTT after PopSAN-supp Eq. 9 does.
     Detached,
 }
+
+/// How a layer's products with binary spikes (currents and weight gradients) are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SpikeKernel {
+    /// Sum the weight rows of the active inputs in input order, then add the bias, as snn-core's
+    /// event kernel does: the currents equal the deployed f32 actor's bit for bit.
+    Event,
+    /// The dense GEMM for batches of at least [`DENSE_MIN_ROWS`] rows, [`SpikeKernel::Event`] for
+    /// smaller ones. At batch 256 the AVX-512 GEMM beat the row sums at every firing rate measured
+    /// (8-25 %; trained actors fire 20-50 %). It may block its sums differently, so currents can
+    /// differ from the event order by rounding (for the 110-256-256-30 shapes they came out equal).
+    Auto,
+    /// Always the dense GEMM (for checks and measurements).
+    Dense,
+}
+
+/// Smallest batch for which [`SpikeKernel::Auto`] uses the GEMM: single observations
+/// (exploration, evaluation) always run in the deployed event order.
+pub const DENSE_MIN_ROWS: usize = 16;
 
 /// The rectangular surrogate `dS/dH = height` where `|H − V_th| < half_width`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -130,6 +149,9 @@ pub struct SpikingActor {
     head: TanhScale,
     trace: Trace,
     threads: usize,
+    spike_kernel: SpikeKernel,
+    /// Per layer, whether the last forward pass used the dense product (backward follows it).
+    dense: Vec<bool>,
     w_t: Vec<Vec<f32>>,
     current: Vec<f32>,
     grad_a: Vec<f32>,
@@ -210,6 +232,8 @@ impl SpikingActor {
             head: bounds,
             trace,
             threads: 1,
+            spike_kernel: SpikeKernel::Auto,
+            dense: vec![false; widths.len() - 1],
             w_t: widths.windows(2).map(|w| vec![0.0; w[0] * w[1]]).collect(),
             current: vec![0.0; t * max_rows * widest],
             grad_a: vec![0.0; t * max_rows * widest],
@@ -223,6 +247,16 @@ impl SpikingActor {
     /// Threads the spike-driven products may use (1 by default).
     pub fn set_threads(&mut self, threads: usize) {
         self.threads = threads.max(1);
+    }
+
+    /// Chooses how spike products are computed ([`SpikeKernel::Auto`] by default).
+    pub fn set_spike_kernel(&mut self, kernel: SpikeKernel) {
+        self.spike_kernel = kernel;
+    }
+
+    /// Per spiking layer, whether the last forward pass computed its currents with the GEMM.
+    pub fn dense_layers(&self) -> &[bool] {
+        &self.dense
     }
 
     /// Observation dimension.
@@ -265,8 +299,9 @@ impl SpikingActor {
         &mut self.trace
     }
 
-    /// Actions (`rows × act_dim`) for a batch of observations (`rows × obs_dim`).
-    pub fn forward(&mut self, obs: &[f32]) -> &[f32] {
+    /// Actions (`rows × act_dim`) for a batch of observations (`rows × obs_dim`); `g` serves
+    /// the dense spike products of [`SpikeKernel::Auto`].
+    pub fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
         assert_eq!(
             obs.len() % self.obs_dim,
             0,
@@ -317,16 +352,19 @@ impl SpikingActor {
         for (l, layer) in self.layers.iter().enumerate() {
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let cur = &mut self.current[..t_steps * rows * n];
-            let w_t = &mut self.w_t[l];
-            transpose(&p[layer.weight.clone()], n, n_in, w_t);
-            spike_forward(
-                &tr.spikes[l][..t_steps * rows * n_in],
-                n_in,
-                w_t,
-                &p[layer.bias.clone()],
-                cur,
-                self.threads,
-            );
+            let s_in = &tr.spikes[l][..t_steps * rows * n_in];
+            self.dense[l] = match self.spike_kernel {
+                SpikeKernel::Event => false,
+                SpikeKernel::Dense => true,
+                SpikeKernel::Auto => rows >= DENSE_MIN_ROWS,
+            };
+            if self.dense[l] {
+                layer.forward(g, p, s_in, cur);
+            } else {
+                let w_t = &mut self.w_t[l];
+                transpose(&p[layer.weight.clone()], n, n_in, w_t);
+                spike_forward(s_in, n_in, w_t, &p[layer.bias.clone()], cur, self.threads);
+            }
             let spikes = &mut tr.spikes[l + 1][..t_steps * rows * n];
             let h = &mut tr.h[l][..t_steps * rows * n];
             let width = rows * n;
@@ -411,7 +449,8 @@ impl SpikingActor {
         &self.action[..rows * act]
     }
 
-    /// Writes (not accumulates) the gradients of `Σ d_act · action` of the last forward pass into `params.grads`.
+    /// Writes (not accumulates) the gradients of `Σ d_act · action` of the last forward pass into
+    /// `params.grads`; each layer's weight gradient uses the product kind its forward pass used.
     pub fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
         let tr = &self.trace;
         let rows = tr.rows;
@@ -480,15 +519,21 @@ impl SpikingActor {
                 &d_out[..t_steps * width],
                 d_cur,
             );
-            let gw_t = &mut self.w_t[l];
-            spike_weight_grad(
-                &tr.spikes[l][..t_steps * rows * n_in],
-                n_in,
-                d_cur,
-                gw_t,
-                self.threads,
-            );
-            transpose(gw_t, n_in, n, &mut grads[layer.weight.clone()]);
+            let s_in = &tr.spikes[l][..t_steps * rows * n_in];
+            if self.dense[l] {
+                // dW (n × n_in) = dIᵀ · S over all T·B rows.
+                let dims = Dims {
+                    m: n,
+                    n: n_in,
+                    k: t_steps * rows,
+                };
+                let gw = &mut grads[layer.weight.clone()];
+                g.gemm(dims, MatRef::t(d_cur), MatRef::n(s_in), gw, 1.0, 0.0);
+            } else {
+                let gw_t = &mut self.w_t[l];
+                spike_weight_grad(s_in, n_in, d_cur, gw_t, self.threads);
+                transpose(gw_t, n_in, n, &mut grads[layer.weight.clone()]);
+            }
             let gb = &mut grads[layer.bias.clone()];
             gb.fill(0.0);
             for row in d_cur.chunks_exact(n) {
@@ -637,36 +682,84 @@ fn spike_forward(
 ) {
     let n_out = bias.len();
     par_rows(s, n_in, out, n_out, threads, &|s, out| {
+        let mut active = vec![0usize; n_in];
         for (srow, orow) in s.chunks_exact(n_in).zip(out.chunks_exact_mut(n_out)) {
-            orow.fill(0.0);
+            // Branch-free: at 20-50 % firing a branch per input mispredicts a quarter of the time.
+            let mut count = 0;
             for (j, &x) in srow.iter().enumerate() {
-                if x != 0.0 {
-                    debug_assert_eq!(x, 1.0, "spike_forward needs binary spikes");
-                    add_assign(orow, &w_t[j * n_out..(j + 1) * n_out]);
-                }
+                debug_assert!(x == 0.0 || x == 1.0, "spike_forward needs binary spikes");
+                active[count] = j * n_out;
+                count += usize::from(x != 0.0);
             }
-            orow.iter_mut().zip(bias).for_each(|(o, &b)| *o += b);
+            sum_rows(w_t, &active[..count], bias, orow);
         }
     });
 }
 
-/// `acc += x` elementwise, with AVX2 where the CPU has it (the build targets baseline x86-64).
+/// Columns one register-held accumulator block covers (four AVX-512 or eight AVX2 registers).
+const BLOCK: usize = 64;
+
+/// `out[c] = Σ_i m[offsets[i] + c] + add[c]`, summed from zero in the order of `offsets`.
+///
+/// Each block of [`BLOCK`] columns stays in registers while the rows stream past, so a row costs
+/// one load and one add per vector instead of a load, an add and a store of the output.
 #[inline]
-fn add_assign(acc: &mut [f32], x: &[f32]) {
+fn sum_rows(m: &[f32], offsets: &[usize], add: &[f32], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            return unsafe { sum_rows_avx512(m, offsets, add, out) };
+        }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { add_assign_avx2(acc, x) };
+            return unsafe { sum_rows_avx2(m, offsets, add, out) };
         }
     }
-    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += b);
+    sum_rows_generic(m, offsets, add, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn sum_rows_avx512(m: &[f32], offsets: &[usize], add: &[f32], out: &mut [f32]) {
+    sum_rows_generic(m, offsets, add, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn add_assign_avx2(acc: &mut [f32], x: &[f32]) {
-    acc.iter_mut().zip(x).for_each(|(a, &b)| *a += b);
+fn sum_rows_avx2(m: &[f32], offsets: &[usize], add: &[f32], out: &mut [f32]) {
+    sum_rows_generic(m, offsets, add, out);
+}
+
+#[inline(always)]
+fn sum_rows_generic(m: &[f32], offsets: &[usize], add: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let mut c0 = 0;
+    while c0 + BLOCK <= n {
+        let mut acc = [0.0f32; BLOCK];
+        for &o in offsets {
+            let row: &[f32; BLOCK] = m[o + c0..o + c0 + BLOCK].try_into().expect("block");
+            for (a, &x) in acc.iter_mut().zip(row) {
+                *a += x;
+            }
+        }
+        for ((y, a), &b) in out[c0..c0 + BLOCK].iter_mut().zip(acc).zip(&add[c0..]) {
+            *y = a + b;
+        }
+        c0 += BLOCK;
+    }
+    if c0 < n {
+        let w = n - c0;
+        let mut acc = [0.0f32; BLOCK];
+        for &o in offsets {
+            for (a, &x) in acc[..w].iter_mut().zip(&m[o + c0..o + n]) {
+                *a += x;
+            }
+        }
+        for ((y, a), &b) in out[c0..].iter_mut().zip(acc).zip(&add[c0..]) {
+            *y = a + b;
+        }
+    }
 }
 
 /// `acc += alpha · x` elementwise, with AVX2 where the CPU has it.
@@ -690,17 +783,31 @@ fn axpy_avx2(acc: &mut [f32], alpha: f32, x: &[f32]) {
 
 /// `dWᵀ = Sᵀ·dI` for sparse S (rows × n_in) and dI (rows × n_out), into `g_t` (n_in × n_out).
 ///
-/// Only nonzero spikes cost work. Threads split the inputs j, so each owns a block of rows of `g_t`.
+/// Only nonzero spikes cost work: each input's gradient row sums the `dI` rows in which it
+/// fired, in row order. Threads split the inputs j, so each owns a block of rows of `g_t`.
 fn spike_weight_grad(s: &[f32], n_in: usize, d_i: &[f32], g_t: &mut [f32], threads: usize) {
     let n_out = g_t.len() / n_in;
+    // The rows each input fired in, as offsets into dI.
+    let mut fired: Vec<Vec<usize>> = vec![Vec::new(); n_in];
+    let mut binary = true;
+    for (b, srow) in s.chunks_exact(n_in).enumerate() {
+        for (j, &x) in srow.iter().enumerate() {
+            if x != 0.0 {
+                binary &= x == 1.0;
+                fired[j].push(b * n_out);
+            }
+        }
+    }
+    let zero = vec![0.0f32; n_out];
     let block = |j0: usize, g: &mut [f32]| {
-        g.fill(0.0);
-        let j1 = j0 + g.len() / n_out;
-        for (srow, drow) in s.chunks_exact(n_in).zip(d_i.chunks_exact(n_out)) {
-            for (j, &x) in srow[j0..j1].iter().enumerate() {
-                // x is 1 for real spikes; the gradient check feeds clamp spikes in [0, 1].
-                if x != 0.0 {
-                    axpy(&mut g[j * n_out..(j + 1) * n_out], x, drow);
+        for (j, grow) in g.chunks_exact_mut(n_out).enumerate() {
+            if binary {
+                sum_rows(d_i, &fired[j0 + j], &zero, grow);
+            } else {
+                // The gradient check feeds clamp spikes in [0, 1]: weight each row by its spike.
+                grow.fill(0.0);
+                for &o in &fired[j0 + j] {
+                    axpy(grow, s[o / n_out * n_in + j0 + j], &d_i[o..o + n_out]);
                 }
             }
         }

@@ -54,8 +54,8 @@ impl Actor for MlpActor {
 
 impl Actor for SpikingActor {
     const SPLITS_BATCH: bool = false;
-    fn forward(&mut self, _: &dyn Gemm, obs: &[f32]) -> &[f32] {
-        SpikingActor::forward(self, obs)
+    fn forward(&mut self, g: &dyn Gemm, obs: &[f32]) -> &[f32] {
+        SpikingActor::forward(self, g, obs)
     }
     fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
         SpikingActor::backward(self, g, d_act)

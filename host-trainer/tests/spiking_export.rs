@@ -1,7 +1,7 @@
 //! Same actor, two implementations: the trainer's batched spiking actor against snn-core.
 
-use host_trainer::nn::TanhScale;
-use host_trainer::spiking::{SpikingActor, SpikingConfig};
+use host_trainer::nn::{GemmKernel, TanhScale};
+use host_trainer::spiking::{SpikeKernel, SpikingActor, SpikingConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::{
@@ -30,6 +30,8 @@ fn actor(kind: NeuronKind, seed: u64) -> SpikingActor {
     }
     let (dw, _) = a.decoder_ranges();
     a.params.values[dw].iter_mut().for_each(|w| *w *= 3.0);
+    // Deployment comparisons need the deployed summation order.
+    a.set_spike_kernel(SpikeKernel::Event);
     a
 }
 
@@ -63,7 +65,7 @@ fn exported_actor_runs_identically_in_snn_core_f32() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 5);
         let obs = observations(6);
-        let actions = a.forward(&obs).to_vec();
+        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
         let rates = a.firing_rates();
         assert!(
             rates.iter().all(|&r| r > 0.05 && r < 0.6),
@@ -108,7 +110,7 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 8);
         let obs = observations(9);
-        let actions = a.forward(&obs).to_vec();
+        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
         let counts = trainer_counts(&a);
         let bytes = a
             .to_model_spec(&[-1.0; ACT], &[1.0; ACT])
@@ -146,6 +148,55 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
         assert!(
             agreement > 0.985 && mean_err < 0.01,
             "{kind:?}: {agreement} {mean_err}"
+        );
+    }
+}
+
+#[test]
+fn dense_spike_products_agree_with_the_event_order() {
+    // The GEMM only reorders sums, so currents differ by rounding and a membrane within an ulp
+    // or so of the threshold may flip; nearly every output count and action must still match.
+    let g = GemmKernel::rayon(2);
+    for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
+        let mut a = actor(kind, 21);
+        let obs = observations(22);
+        let event = a.forward(&g, &obs).to_vec();
+        let event_counts = trainer_counts(&a);
+        assert!(a.dense_layers().iter().all(|&d| !d));
+        let event_h = a.trace().h.clone();
+        a.set_spike_kernel(SpikeKernel::Dense);
+        let dense = a.forward(&g, &obs).to_vec();
+        let dense_counts = trainer_counts(&a);
+        let h_diff = event_h
+            .iter()
+            .flatten()
+            .zip(a.trace().h.iter().flatten())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            a.dense_layers().iter().all(|&d| d),
+            "{kind:?}: the GEMM did not run"
+        );
+        assert!(h_diff < 1e-4, "{kind:?}: membranes differ by {h_diff}");
+        let same = event_counts
+            .iter()
+            .zip(&dense_counts)
+            .filter(|(x, y)| x == y)
+            .count() as f64
+            / event_counts.len() as f64;
+        let mean_err = event
+            .iter()
+            .zip(&dense)
+            .map(|(x, y)| f64::from((x - y).abs()))
+            .sum::<f64>()
+            / event.len() as f64;
+        println!(
+            "{kind:?}: dense vs event: membranes within {h_diff:.1e}, count agreement {same:.5}, \
+             mean action error {mean_err:.2e}"
+        );
+        assert!(
+            same > 0.995 && mean_err < 1e-3,
+            "{kind:?}: {same} {mean_err}"
         );
     }
 }

@@ -8,7 +8,9 @@
 //! path is detached or the surrogate's sign is flipped.
 
 use host_trainer::nn::{GemmKernel, TanhScale};
-use host_trainer::spiking::{ResetGrad, SpikingActor, SpikingConfig, Surrogate, Trace};
+use host_trainer::spiking::{
+    ResetGrad, SpikeKernel, SpikingActor, SpikingConfig, Surrogate, Trace,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::NeuronKind;
@@ -162,8 +164,14 @@ fn soft_forward(
     loss
 }
 
-/// Worst |BPTT − FD| relative to the largest gradient, over every parameter.
+/// Worst |BPTT − FD| relative to the largest gradient, over every parameter, with the weight
+/// gradients from the event-driven sums.
 fn check(cfg: SpikingConfig) -> f64 {
+    check_with(cfg, SpikeKernel::Event)
+}
+
+/// [`check`] with the spike products computed by `kernel`.
+fn check_with(cfg: SpikingConfig, kernel: SpikeKernel) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(17);
     let low = vec![-1.0f32, -0.5];
     let high = vec![1.0f32, 2.0];
@@ -198,7 +206,8 @@ fn check(cfg: SpikingConfig) -> f64 {
         .collect();
     let g = GemmKernel::SEQUENTIAL;
     let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-    actor.forward(&obs32);
+    actor.set_spike_kernel(kernel);
+    actor.forward(&g, &obs32);
     let p64: Vec<f64> = actor.params.values.iter().map(|&x| x as f64).collect();
     let net = Net {
         actor: &actor,
@@ -267,14 +276,16 @@ fn bptt_matches_finite_differences_for_every_neuron_kind() {
         ("DN, paper's θu sign", dn_paper),
     ];
     for (name, cfg) in cases {
-        let err = check(cfg);
-        println!("{name}: worst relative error {err:.2e}");
-        // f32 backward against f64 differences: ~1e-7 relative rounding per operation over a few
-        // hundred operations per gradient (measured: at most 1.6e-7 of the largest gradient).
-        assert!(
-            err < 1e-5,
-            "{name}: BPTT disagrees with finite differences ({err:.2e})"
-        );
+        for kernel in [SpikeKernel::Event, SpikeKernel::Dense] {
+            let err = check_with(cfg.clone(), kernel);
+            println!("{name}, {kernel:?} products: worst relative error {err:.2e}");
+            // f32 backward against f64 differences: ~1e-7 relative rounding per operation over a
+            // few hundred operations per gradient (measured: at most 1.6e-7 of the largest gradient).
+            assert!(
+                err < 1e-5,
+                "{name}, {kernel:?}: BPTT disagrees with finite differences ({err:.2e})"
+            );
+        }
     }
 }
 

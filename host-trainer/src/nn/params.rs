@@ -187,7 +187,8 @@ impl Adam {
     /// One update of `params.values` from `params.grads`.
     ///
     /// Follows torch's op order: `m += (1-β1)(g-m)`, `v = β2 v + (1-β2) g²`,
-    /// `p -= (lr / (1-β1^t)) · m / (sqrt(v) / sqrt(1-β2^t) + eps)`, bias corrections in f64.
+    /// `p -= (lr / (1-β1^t)) · m / (sqrt(v) / sqrt(1-β2^t) + eps)`, bias corrections in f64;
+    /// subnormal moments are stored as zero (see `AdamStep::update_scalar`).
     ///
     /// # Panics
     /// If the buffer length differs from the one the optimiser was created for.
@@ -245,9 +246,37 @@ struct AdamStep {
 
 impl AdamStep {
     fn update(self, values: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { self.update_avx2(values, grads, m, v) };
+            }
+        }
+        self.update_scalar(values, grads, m, v);
+    }
+
+    /// The same element loop compiled for AVX2 (the build targets baseline x86-64); sqrt and
+    /// division are correctly rounded at any width, so the results are bitwise the same.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn update_avx2(self, values: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        self.update_scalar(values, grads, m, v);
+    }
+
+    /// Torch's element update, except that subnormal moments are stored as zero.
+    ///
+    /// Parameters that get zero gradients for a while (inputs of silent neurons) decay their
+    /// moments geometrically into the subnormal range, where every multiply takes a microcode
+    /// assist: that made Adam a third of a spiking actor's training time. A subnormal `m` moves
+    /// its parameter by less than 1e-30 and a subnormal `v` only matters when `m` is as small,
+    /// so flushing them changes no parameter above 1e-30 in magnitude.
+    #[inline(always)]
+    fn update_scalar(self, values: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
         for (((p, &g), m), v) in values.iter_mut().zip(grads).zip(m).zip(v) {
-            *m += self.b1c * (g - *m);
-            *v = *v * self.b2 + self.b2c * g * g;
+            *m = flush(*m + self.b1c * (g - *m));
+            *v = flush(*v * self.b2 + self.b2c * g * g);
             let denom = v.sqrt() / self.bc2_sqrt + self.eps;
             *p -= self.step_size * (*m / denom);
         }
