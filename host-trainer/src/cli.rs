@@ -87,7 +87,8 @@ pub enum Quant {
 /// Flags of `train`; each given one overrides the configuration file and the defaults.
 #[derive(Debug, Args, Default)]
 pub struct TrainArgs {
-    /// Continue the run in this folder from its last checkpoint, with its stored configuration.
+    /// Continue the run in this folder from its last checkpoint, with its stored configuration
+    /// (only `--threads` and `--steps` may be given with it).
     #[arg(long, conflicts_with = "config")]
     pub resume: Option<PathBuf>,
     /// TOML file with any configuration keys (as written to a run folder's config.toml).

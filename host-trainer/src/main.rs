@@ -66,7 +66,20 @@ fn train(args: &TrainArgs) -> anyhow::Result<()> {
         halt_after: None,
     };
     let (summary, dir) = match &args.resume {
-        Some(dir) => (train::resume(dir, &ctl)?, dir.clone()),
+        Some(dir) => {
+            let mut given = args.overrides()?;
+            let changes = train::ResumeChanges {
+                threads: given.remove("threads").map(|v| v.try_into()).transpose()?,
+                steps: given.remove("steps").map(|v| v.try_into()).transpose()?,
+            };
+            if let Some(key) = given.keys().next() {
+                anyhow::bail!(
+                    "--resume continues a run with its stored configuration; only --threads and \
+                     --steps may change (got `{key}`)"
+                );
+            }
+            (train::resume_with(dir, &changes, &ctl)?, dir.clone())
+        }
         None => {
             let file = match &args.config {
                 Some(p) => Some(

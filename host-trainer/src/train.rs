@@ -201,10 +201,36 @@ pub fn train(cfg: &TrainConfig, ctl: &RunControl<'_>) -> Result<Summary> {
 
 /// Continues the run in `dir` from its checkpoint, with the configuration stored in it.
 pub fn resume(dir: &Path, ctl: &RunControl<'_>) -> Result<Summary> {
+    resume_with(dir, &ResumeChanges::default(), ctl)
+}
+
+/// What may change when a run continues (both are recorded in the run's config.toml).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ResumeChanges {
+    /// Threads for the updates. Data-parallel halves sum their gradients in another order than
+    /// one thread does, so the continuation is deterministic but not bit-identical to one that
+    /// kept the old count.
+    pub threads: Option<usize>,
+    /// A new training budget (after the start steps), e.g. to extend a finished run.
+    pub steps: Option<u64>,
+}
+
+/// [`resume`] with a different thread count or budget.
+pub fn resume_with(dir: &Path, changes: &ResumeChanges, ctl: &RunControl<'_>) -> Result<Summary> {
     let ck = Checkpoint::load(&dir.join(CHECKPOINT))?;
     let mut cfg = ck.meta.config.clone();
     // The folder may have moved since the run started.
     cfg.out = dir.to_path_buf();
+    if let Some(threads) = changes.threads {
+        cfg.threads = threads;
+    }
+    if let Some(steps) = changes.steps {
+        cfg.steps = steps;
+    }
+    cfg.validate()?;
+    if changes.threads.is_some() || changes.steps.is_some() {
+        write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    }
     launch(&cfg, Some(ck), ctl)
 }
 
