@@ -60,11 +60,13 @@ fn mlp_flops(sizes: &[usize], rows: usize) -> f64 {
 }
 
 fn main() {
-    let threads: usize = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2);
-    let kernel = match std::env::args().nth(2).as_deref() {
+    // cargo bench appends `--bench`; only the positional arguments count.
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let threads: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(2);
+    let kernel = match args.get(1).map(String::as_str) {
         None | Some("auto") => SpikeKernel::Auto,
         Some("event") => SpikeKernel::Event,
         Some("dense") => SpikeKernel::Dense,

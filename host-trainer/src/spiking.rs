@@ -156,6 +156,8 @@ pub struct SpikingActor {
     current: Vec<f32>,
     grad_a: Vec<f32>,
     grad_b: Vec<f32>,
+    /// BPTT's gradients carried from one timestep to the previous, three per neuron.
+    carry: Vec<f32>,
     z: Vec<f32>,
     action: Vec<f32>,
     d_z: Vec<f32>,
@@ -238,6 +240,7 @@ impl SpikingActor {
             current: vec![0.0; t * max_rows * widest],
             grad_a: vec![0.0; t * max_rows * widest],
             grad_b: vec![0.0; t * max_rows * widest],
+            carry: vec![0.0; 3 * max_rows * widest],
             z: vec![0.0; max_rows * act_dim],
             action: vec![0.0; max_rows * act_dim],
             d_z: vec![0.0; max_rows * act_dim],
@@ -365,44 +368,34 @@ impl SpikingActor {
                 transpose(&p[layer.weight.clone()], n, n_in, w_t);
                 spike_forward(s_in, n_in, w_t, &p[layer.bias.clone()], cur, self.threads);
             }
-            let spikes = &mut tr.spikes[l + 1][..t_steps * rows * n];
-            let h = &mut tr.h[l][..t_steps * rows * n];
             let width = rows * n;
             let (c, rest) = self.grad_b[..3 * width].split_at_mut(width);
-            let (vv, u) = rest.split_at_mut(width);
-            c.fill(0.0);
-            vv.fill(0.0);
-            u.fill(0.0);
-            let d = &self.dynamics;
-            for t in 0..t_steps {
-                let r = t * width..(t + 1) * width;
-                let (cur, h, s) = (&cur[r.clone()], &mut h[r.clone()], &mut spikes[r.clone()]);
-                match d.kind {
-                    NeuronKind::Lif => {
-                        for k in 0..width {
-                            let f = d.lif(&mut vv[k], cur[k]);
-                            h[k] = f.h;
-                            s[k] = f.spike as u8 as f32;
-                        }
-                    }
-                    NeuronKind::Clif => {
-                        for k in 0..width {
-                            let f = d.clif(&mut c[k], &mut vv[k], cur[k]);
-                            h[k] = f.h;
-                            s[k] = f.spike as u8 as f32;
-                        }
-                    }
-                    NeuronKind::Dn => {
-                        let vs = &mut tr.v_start[l][r];
-                        for k in 0..width {
-                            vs[k] = vv[k];
-                            let f = d.dn(&mut c[k], &mut vv[k], &mut u[k], cur[k]);
-                            h[k] = f.h;
-                            s[k] = f.spike as u8 as f32;
-                        }
-                    }
-                }
-            }
+            let (v, u) = rest.split_at_mut(width);
+            let is_dn = self.dynamics.kind == NeuronKind::Dn;
+            let work = NeuronRange {
+                dynamics: &self.dynamics,
+                cur: cur.chunks_exact(width).collect(),
+                h: tr.h[l][..t_steps * width].chunks_exact_mut(width).collect(),
+                s: tr.spikes[l + 1][..t_steps * width]
+                    .chunks_exact_mut(width)
+                    .collect(),
+                v_start: match is_dn {
+                    true => tr.v_start[l][..t_steps * width]
+                        .chunks_exact_mut(width)
+                        .collect(),
+                    false => Vec::new(),
+                },
+                c,
+                v,
+                u,
+            };
+            on_halves(
+                work,
+                width,
+                self.threads,
+                NeuronRange::split,
+                NeuronRange::run,
+            );
         }
         self.decode(rows)
     }
@@ -508,17 +501,27 @@ impl SpikingActor {
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let width = rows * n;
             let d_cur = &mut self.current[..t_steps * width];
-            bptt(
-                &self.dynamics,
-                &self.config,
-                t_steps,
-                width,
-                &tr.h[l][..t_steps * width],
-                &tr.spikes[l + 1][..t_steps * width],
-                tr.v_start.get(l).map(|v| &v[..t_steps * width]),
-                &d_out[..t_steps * width],
-                d_cur,
-            );
+            let len = t_steps * width;
+            fn rows_of(b: &[f32], len: usize, width: usize) -> Vec<&[f32]> {
+                b[..len].chunks_exact(width).collect()
+            }
+            let (g0, rest) = self.carry[..3 * width].split_at_mut(width);
+            let (g1, g2) = rest.split_at_mut(width);
+            let work = BpttRange {
+                dynamics: &self.dynamics,
+                cfg: &self.config,
+                h: rows_of(&tr.h[l], len, width),
+                s: rows_of(&tr.spikes[l + 1], len, width),
+                v_start: tr
+                    .v_start
+                    .get(l)
+                    .map(|v| rows_of(v, len, width))
+                    .unwrap_or_default(),
+                d_s: rows_of(d_out, len, width),
+                d_i: d_cur.chunks_exact_mut(width).collect(),
+                carry: [g0, g1, g2],
+            };
+            on_halves(work, width, self.threads, BpttRange::split, BpttRange::run);
             let s_in = &tr.spikes[l][..t_steps * rows * n_in];
             if self.dense[l] {
                 // dW (n × n_in) = dIᵀ · S over all T·B rows.
@@ -821,73 +824,250 @@ fn spike_weight_grad(s: &[f32], n_in: usize, d_i: &[f32], g_t: &mut [f32], threa
     }
 }
 
-/// BPTT through one layer's neuron recurrence: from ∂L/∂S_t to ∂L/∂I_t for every t.
-///
-/// Derivatives of the reference formulation (state kept before reset):
-/// LIF `H_t = λ·H_{t−1}·(1 − S_{t−1}) + I_t`; CLIF adds `C_t = α·C_{t−1} + I_t`;
-/// DN `V'_t = V_{t−1}(1 − S_{t−1}) + r·S_{t−1}`, `U'_t = U_{t−1} + θs·S_{t−1}`,
-/// `V_t = V'_t² − U'_t + C_t`, `U_t = (1 + θu)·U'_t + θv·V'_t`. S need not be binary, so the
-/// same code differentiates a network whose Heaviside is replaced by a clamp (the gradient check).
-#[allow(clippy::too_many_arguments)]
-pub fn bptt(
-    d: &Dynamics<f32>,
-    cfg: &SpikingConfig,
-    t_steps: usize,
+/// Splits every per-timestep row at column `at`.
+fn split_rows(rows: Vec<&[f32]>, at: usize) -> (Vec<&[f32]>, Vec<&[f32]>) {
+    rows.into_iter().map(|r| r.split_at(at)).unzip()
+}
+
+/// Splits every per-timestep mutable row at column `at`.
+fn split_rows_mut(rows: Vec<&mut [f32]>, at: usize) -> (Vec<&mut [f32]>, Vec<&mut [f32]>) {
+    rows.into_iter().map(|r| r.split_at_mut(at)).unzip()
+}
+
+/// Runs `f` on `work`, or on its two halves on two threads; neurons are independent of each
+/// other, so the split changes no result.
+fn on_halves<W: Send>(
+    work: W,
     width: usize,
-    h: &[f32],
-    s: &[f32],
-    v_start: Option<&[f32]>,
-    d_s: &[f32],
-    d_i: &mut [f32],
+    threads: usize,
+    split: fn(W, usize) -> (W, W),
+    f: fn(W),
 ) {
-    let through = cfg.reset_grad == ResetGrad::Through;
-    let sg = cfg.surrogate;
-    let vth = d.v_th;
-    let rev = (0..t_steps).rev();
-    match d.kind {
-        NeuronKind::Lif | NeuronKind::Clif => {
-            let (lam, alpha) = (d.v_decay, d.i_decay);
-            let clif = d.kind == NeuronKind::Clif;
-            for k in 0..width {
-                let (mut gh_next, mut gc_next) = (0.0f32, 0.0f32);
-                for t in rev.clone() {
-                    let i = t * width + k;
-                    let (h, s) = (h[i], s[i]);
-                    let gs = d_s[i] + if through { -lam * h * gh_next } else { 0.0 };
-                    let gh = gs * sg.grad(h, vth) + gh_next * lam * (1.0 - s);
-                    gh_next = gh;
-                    if clif {
-                        let gc = gh + alpha * gc_next;
-                        gc_next = gc;
-                        d_i[i] = gc;
-                    } else {
-                        d_i[i] = gh;
+    if threads > 1 && width >= 64 {
+        let (a, b) = split(work, width / 2);
+        rayon::join(|| f(a), || f(b));
+    } else {
+        f(work);
+    }
+}
+
+/// One range of a layer's neurons for the forward recurrence: per-timestep rows of the input
+/// currents and of the recorded H (DN: V), spikes and DN start-of-step V; the running state.
+struct NeuronRange<'a> {
+    dynamics: &'a Dynamics<f32>,
+    cur: Vec<&'a [f32]>,
+    h: Vec<&'a mut [f32]>,
+    s: Vec<&'a mut [f32]>,
+    v_start: Vec<&'a mut [f32]>,
+    c: &'a mut [f32],
+    v: &'a mut [f32],
+    u: &'a mut [f32],
+}
+
+impl NeuronRange<'_> {
+    fn split(self, at: usize) -> (Self, Self) {
+        let (cur_a, cur_b) = split_rows(self.cur, at);
+        let (h_a, h_b) = split_rows_mut(self.h, at);
+        let (s_a, s_b) = split_rows_mut(self.s, at);
+        let (vs_a, vs_b) = split_rows_mut(self.v_start, at);
+        let (c_a, c_b) = self.c.split_at_mut(at);
+        let (v_a, v_b) = self.v.split_at_mut(at);
+        let (u_a, u_b) = self.u.split_at_mut(at);
+        let d = self.dynamics;
+        (
+            NeuronRange {
+                dynamics: d,
+                cur: cur_a,
+                h: h_a,
+                s: s_a,
+                v_start: vs_a,
+                c: c_a,
+                v: v_a,
+                u: u_a,
+            },
+            NeuronRange {
+                dynamics: d,
+                cur: cur_b,
+                h: h_b,
+                s: s_b,
+                v_start: vs_b,
+                c: c_b,
+                v: v_b,
+                u: u_b,
+            },
+        )
+    }
+
+    /// Steps every neuron of the range through all timesteps from zero state.
+    fn run(self) {
+        let NeuronRange {
+            dynamics: d,
+            cur,
+            mut h,
+            mut s,
+            mut v_start,
+            c,
+            v,
+            u,
+        } = self;
+        c.fill(0.0);
+        v.fill(0.0);
+        u.fill(0.0);
+        for (t, cur) in cur.iter().enumerate() {
+            let (h, s) = (&mut *h[t], &mut *s[t]);
+            match d.kind {
+                NeuronKind::Lif => {
+                    for k in 0..cur.len() {
+                        let f = d.lif(&mut v[k], cur[k]);
+                        h[k] = f.h;
+                        s[k] = f.spike as u8 as f32;
+                    }
+                }
+                NeuronKind::Clif => {
+                    for k in 0..cur.len() {
+                        let f = d.clif(&mut c[k], &mut v[k], cur[k]);
+                        h[k] = f.h;
+                        s[k] = f.spike as u8 as f32;
+                    }
+                }
+                NeuronKind::Dn => {
+                    let vs = &mut *v_start[t];
+                    for k in 0..cur.len() {
+                        vs[k] = v[k];
+                        let f = d.dn(&mut c[k], &mut v[k], &mut u[k], cur[k]);
+                        h[k] = f.h;
+                        s[k] = f.spike as u8 as f32;
                     }
                 }
             }
         }
-        NeuronKind::Dn => {
-            let vs = v_start.expect("DN layers record V at the start of each step");
-            let (alpha, r, th_s, th_v, th_u) =
-                (d.i_decay, d.v_reset, d.theta_s, d.theta_v, d.theta_u);
-            for k in 0..width {
-                let (mut gvp_next, mut gup_next, mut gc_next) = (0.0f32, 0.0f32, 0.0f32);
-                for t in rev.clone() {
-                    let i = t * width + k;
-                    let (v, s, vp) = (h[i], s[i], vs[i]);
-                    let gs = d_s[i]
-                        + if through {
-                            gvp_next * (r - v) + gup_next * th_s
+    }
+}
+
+/// One range of a layer's neurons for BPTT: per-timestep rows of the recorded H (DN: V), spikes,
+/// DN start-of-step V and ∂L/∂S; the ∂L/∂I output rows; the gradients carried from t+1 to t.
+struct BpttRange<'a> {
+    dynamics: &'a Dynamics<f32>,
+    cfg: &'a SpikingConfig,
+    h: Vec<&'a [f32]>,
+    s: Vec<&'a [f32]>,
+    v_start: Vec<&'a [f32]>,
+    d_s: Vec<&'a [f32]>,
+    d_i: Vec<&'a mut [f32]>,
+    carry: [&'a mut [f32]; 3],
+}
+
+impl BpttRange<'_> {
+    fn split(self, at: usize) -> (Self, Self) {
+        let (h_a, h_b) = split_rows(self.h, at);
+        let (s_a, s_b) = split_rows(self.s, at);
+        let (vs_a, vs_b) = split_rows(self.v_start, at);
+        let (ds_a, ds_b) = split_rows(self.d_s, at);
+        let (di_a, di_b) = split_rows_mut(self.d_i, at);
+        let [g0, g1, g2] = self.carry;
+        let ((g0a, g0b), (g1a, g1b), (g2a, g2b)) = (
+            g0.split_at_mut(at),
+            g1.split_at_mut(at),
+            g2.split_at_mut(at),
+        );
+        let (d, cfg) = (self.dynamics, self.cfg);
+        (
+            BpttRange {
+                dynamics: d,
+                cfg,
+                h: h_a,
+                s: s_a,
+                v_start: vs_a,
+                d_s: ds_a,
+                d_i: di_a,
+                carry: [g0a, g1a, g2a],
+            },
+            BpttRange {
+                dynamics: d,
+                cfg,
+                h: h_b,
+                s: s_b,
+                v_start: vs_b,
+                d_s: ds_b,
+                d_i: di_b,
+                carry: [g0b, g1b, g2b],
+            },
+        )
+    }
+
+    /// BPTT through one layer's neuron recurrence: from ∂L/∂S_t to ∂L/∂I_t for every t.
+    ///
+    /// Derivatives of the reference formulation (state kept before reset):
+    /// LIF `H_t = λ·H_{t−1}·(1 − S_{t−1}) + I_t`; CLIF adds `C_t = α·C_{t−1} + I_t`;
+    /// DN `V'_t = V_{t−1}(1 − S_{t−1}) + r·S_{t−1}`, `U'_t = U_{t−1} + θs·S_{t−1}`,
+    /// `V_t = V'_t² − U'_t + C_t`, `U_t = (1 + θu)·U'_t + θv·V'_t`. S need not be binary, so the
+    /// same code differentiates a network whose Heaviside is replaced by a clamp (the gradient
+    /// check). Timesteps run outermost so each pass streams contiguous rows.
+    fn run(self) {
+        let BpttRange {
+            dynamics: d,
+            cfg,
+            h,
+            s,
+            v_start,
+            d_s,
+            mut d_i,
+            carry,
+        } = self;
+        let through = cfg.reset_grad == ResetGrad::Through;
+        let sg = cfg.surrogate;
+        let vth = d.v_th;
+        let [g0, g1, g2] = carry;
+        g0.fill(0.0);
+        g1.fill(0.0);
+        g2.fill(0.0);
+        match d.kind {
+            NeuronKind::Lif | NeuronKind::Clif => {
+                let (lam, alpha) = (d.v_decay, d.i_decay);
+                let clif = d.kind == NeuronKind::Clif;
+                let (gh_next, gc_next) = (g0, g1);
+                for t in (0..h.len()).rev() {
+                    let (h, s, d_s, d_i) = (h[t], s[t], d_s[t], &mut *d_i[t]);
+                    for k in 0..h.len() {
+                        let gs = d_s[k]
+                            + if through {
+                                -lam * h[k] * gh_next[k]
+                            } else {
+                                0.0
+                            };
+                        let gh = gs * sg.grad(h[k], vth) + gh_next[k] * lam * (1.0 - s[k]);
+                        gh_next[k] = gh;
+                        if clif {
+                            let gc = gh + alpha * gc_next[k];
+                            gc_next[k] = gc;
+                            d_i[k] = gc;
                         } else {
-                            0.0
-                        };
-                    let gv = gs * sg.grad(v, vth) + gvp_next * (1.0 - s);
-                    let gu = gup_next;
-                    let gc = gv + alpha * gc_next;
-                    d_i[i] = gc;
-                    gvp_next = gv * 2.0 * vp + gu * th_v;
-                    gup_next = -gv + gu * (1.0 + th_u);
-                    gc_next = gc;
+                            d_i[k] = gh;
+                        }
+                    }
+                }
+            }
+            NeuronKind::Dn => {
+                let (alpha, r, th_s, th_v, th_u) =
+                    (d.i_decay, d.v_reset, d.theta_s, d.theta_v, d.theta_u);
+                let (gvp_next, gup_next, gc_next) = (g0, g1, g2);
+                for t in (0..h.len()).rev() {
+                    let (v, s, vs, d_s, d_i) = (h[t], s[t], v_start[t], d_s[t], &mut *d_i[t]);
+                    for k in 0..v.len() {
+                        let gs = d_s[k]
+                            + if through {
+                                gvp_next[k] * (r - v[k]) + gup_next[k] * th_s
+                            } else {
+                                0.0
+                            };
+                        let gv = gs * sg.grad(v[k], vth) + gvp_next[k] * (1.0 - s[k]);
+                        let gu = gup_next[k];
+                        let gc = gv + alpha * gc_next[k];
+                        d_i[k] = gc;
+                        gvp_next[k] = gv * 2.0 * vs[k] + gu * th_v;
+                        gup_next[k] = -gv + gu * (1.0 + th_u);
+                        gc_next[k] = gc;
+                    }
                 }
             }
         }
