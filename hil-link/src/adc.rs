@@ -42,8 +42,10 @@ pub fn to_q16(count: u16, bits: u8, full_scale: i32) -> Result<i32, AdcError> {
     if count as i64 >= levels {
         return Err(AdcError::Count { count, bits });
     }
-    // Truncating division keeps the levels exactly symmetric about zero.
-    let v = (2 * count as i64 + 1 - levels) * full_scale as i64 / levels;
+    // Division truncating towards zero keeps the levels exactly symmetric about zero; levels is
+    // 2^bits, so it is a shift of the magnitude (no 64-bit division routine on the MCU).
+    let p = (2 * count as i64 + 1 - levels) * full_scale as i64;
+    let v = if p >= 0 { p >> bits } else { -((-p) >> bits) };
     Ok(v as i32)
 }
 
@@ -68,6 +70,20 @@ mod tests {
                 let x = to_q16(k, bits, fs).unwrap();
                 assert_eq!(to_q16(top - k, bits, fs).unwrap(), -x);
                 assert_eq!(from_q16(x, bits, fs).unwrap(), k);
+            }
+        }
+    }
+
+    #[test]
+    fn the_shift_is_the_truncating_division() {
+        for bits in 1..=16u8 {
+            let levels = 1i64 << bits;
+            let step = (levels / 97).max(1) as usize;
+            for fs in [1, 3, 1 << 16, 10 << 16, 12345, i32::MAX] {
+                for k in (0..levels).step_by(step).chain([levels - 1]) {
+                    let want = ((2 * k + 1 - levels) * fs as i64 / levels) as i32;
+                    assert_eq!(to_q16(k as u16, bits, fs).unwrap(), want, "{k} {bits} {fs}");
+                }
             }
         }
     }

@@ -21,7 +21,7 @@ pub const MAX_RAW: usize = 2048;
 /// Bytes of the encoded CRC trailer (COBS of 4 bytes is always 5).
 const TRAILER: usize = 5;
 /// Largest frame on the wire, delimiter included.
-pub const MAX_FRAME: usize = MAX_RAW + MAX_RAW / 254 + 1 + TRAILER + 1;
+pub const MAX_FRAME: usize = frame_capacity(MAX_RAW);
 
 /// Why a frame was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, thiserror::Error)]
@@ -60,7 +60,14 @@ pub fn encode<T: Serialize>(seq: u16, msg: &T, out: &mut [u8]) -> Result<usize, 
     let n = 2 + postcard::to_slice(msg, &mut raw[2..])
         .map_err(|_| FrameError::TooLong)?
         .len();
-    let body = cobs::try_encode(&raw[..n], out).map_err(|_| FrameError::TooLong)?;
+    frame_raw(&raw[..n], out)
+}
+
+/// Frames `raw` (`seq ‖ message`, already serialised) into `out`, delimiter included.
+///
+/// Returns the frame length.
+pub fn frame_raw(raw: &[u8], out: &mut [u8]) -> Result<usize, FrameError> {
+    let body = cobs::try_encode(raw, out).map_err(|_| FrameError::TooLong)?;
     let crc = crc32(&out[..body]).to_le_bytes();
     let rest = out.get_mut(body..).ok_or(FrameError::TooLong)?;
     let trailer = cobs::try_encode(&crc, rest).map_err(|_| FrameError::TooLong)?;
@@ -76,6 +83,17 @@ pub fn decode<'a, T: Deserialize<'a>>(
     frame: &[u8],
     scratch: &'a mut [u8],
 ) -> Result<(u16, T), FrameError> {
+    let (seq, raw) = unframe(frame, scratch)?;
+    let (msg, rest) = postcard::take_from_bytes::<T>(raw).map_err(|_| FrameError::Decode)?;
+    if !rest.is_empty() {
+        return Err(FrameError::Trailing(rest.len() as u16));
+    }
+    Ok((seq, msg))
+}
+
+/// Checks one frame (without its `0x00` delimiter) and returns its sequence number and its
+/// still serialised message, COBS-decoded into `scratch`; never panics on any input.
+pub fn unframe<'a>(frame: &[u8], scratch: &'a mut [u8]) -> Result<(u16, &'a [u8]), FrameError> {
     if frame.len() < TRAILER + 3 {
         return Err(FrameError::TooShort(frame.len() as u16));
     }
@@ -105,12 +123,12 @@ pub fn decode<'a, T: Deserialize<'a>>(
         return Err(FrameError::TooShort(n as u16));
     }
     let raw: &'a [u8] = &scratch[..n];
-    let seq = u16::from_le_bytes([raw[0], raw[1]]);
-    let (msg, rest) = postcard::take_from_bytes::<T>(&raw[2..]).map_err(|_| FrameError::Decode)?;
-    if !rest.is_empty() {
-        return Err(FrameError::Trailing(rest.len() as u16));
-    }
-    Ok((seq, msg))
+    Ok((u16::from_le_bytes([raw[0], raw[1]]), &raw[2..]))
+}
+
+/// Largest frame on the wire, delimiter included, for a `seq ‖ message` body of `raw` bytes.
+pub const fn frame_capacity(raw: usize) -> usize {
+    raw + raw / 254 + 1 + TRAILER + 1
 }
 
 /// What [`FrameReader::push`] found after one byte.

@@ -12,7 +12,11 @@ pub mod adc;
 pub mod deploy;
 pub mod frame;
 pub mod msg;
+pub mod wire;
 
 pub use deploy::{ControllerWorkspace, WORKSPACE_STATE, WORKSPACE_WIDTH, load_model, model_crc};
-pub use frame::{FrameError, FrameReader, MAX_FRAME, MAX_RAW, Scanned, decode, encode};
+pub use frame::{
+    FrameError, FrameReader, MAX_FRAME, MAX_RAW, Scanned, decode, encode, frame_capacity,
+    frame_raw, unframe,
+};
 pub use msg::*;
