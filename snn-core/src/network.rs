@@ -198,6 +198,27 @@ impl Rescale {
     }
 }
 
+/// `sum / t` rounded half away from zero, for `1 ≤ t ≤ 255`: `(sum ± t/2) / t` in i64.
+///
+/// Long division in 24-bit digits, each step a 32-bit division (the remainder is below 2^8),
+/// so 32-bit targets need no 64-bit division routine.
+#[inline]
+fn div_round_half_away(sum: i64, t: u32) -> i64 {
+    let a = sum.unsigned_abs() + (t / 2) as u64;
+    let (mut q, mut r) = (0u64, 0u32);
+    for shift in [48, 24, 0] {
+        let digit = ((a >> shift) & 0xff_ffff) as u32;
+        let x = (r << 24) | digit;
+        q = (q << 24) | (x / t) as u64;
+        r = x % t;
+    }
+    if sum >= 0 {
+        q as i64
+    } else {
+        (q as i64).wrapping_neg()
+    }
+}
+
 /// 2^−shift exactly, for shift ≤ MAX_SHIFT.
 #[inline(always)]
 fn pow2_neg(shift: u8) -> f32 {
@@ -420,7 +441,7 @@ impl Numeric for FixedPath {
     fn decode(model: &Model<'_>, counts: &[u8], bounds: &Bounds<Q16>, action: &mut [Q16]) {
         let f = model.fixed.as_ref().expect("checked by check_model");
         let pop = model.header.dec_pop as usize;
-        let t = model.header.timesteps as i64;
+        let t = model.header.timesteps;
         for (k, a) in action.iter_mut().enumerate() {
             let r = k * pop..(k + 1) * pop;
             let sum: i64 = f.dec_w[r.clone()]
@@ -429,11 +450,7 @@ impl Numeric for FixedPath {
                 .map(|(&w, &c)| w as i64 * c as i64)
                 .sum();
             // Round-half-away division by T keeps the rate term symmetric around zero.
-            let rate = if sum >= 0 {
-                (sum + t / 2) / t
-            } else {
-                (sum - t / 2) / t
-            };
+            let rate = div_round_half_away(sum, t as u32);
             let z = (rate + f.dec_b[k] as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
             *a = bounds.centre[k].add(bounds.half[k].mul(tanh_q16(Q16::from_bits(z))));
         }
@@ -698,7 +715,7 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
 
 #[cfg(test)]
 mod tests {
-    use super::Rescale;
+    use super::{Rescale, div_round_half_away};
     use crate::scalar::shift_round;
 
     /// Deterministic values over the whole i32 range (xorshift32).
@@ -710,6 +727,34 @@ mod tests {
             x ^= x << 5;
             x as i32
         })
+    }
+
+    #[test]
+    fn division_equals_the_i64_one() {
+        let edges = [
+            0i64,
+            1,
+            -1,
+            2,
+            -2,
+            1 << 47,
+            -(1 << 47),
+            i64::MAX >> 1,
+            i64::MIN >> 1,
+        ];
+        let sums = edges
+            .into_iter()
+            .chain(values(2000).map(|v| v as i64 * 65_025));
+        for sum in sums {
+            for t in 1..=255i64 {
+                let want = if sum >= 0 {
+                    (sum + t / 2) / t
+                } else {
+                    (sum - t / 2) / t
+                };
+                assert_eq!(div_round_half_away(sum, t as u32), want, "{sum} / {t}");
+            }
+        }
     }
 
     #[test]
