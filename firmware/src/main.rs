@@ -1,15 +1,19 @@
 //! Cortex-M4F firmware: the snn-core fixed-point actor behind the hil-link protocol.
 //!
 //! Boots, opens the semihosting FIFO link (`to-mcu.fifo` / `from-mcu.fifo` in QEMU's working
-//! directory), loads the model embedded at build time (`SNN_MODEL`, see build.rs) and serves
-//! requests until the host closes the link, then exits QEMU.
+//! directory), loads the model embedded at build time (`SNN_MODEL`, see actor/build.rs) and
+//! serves requests until the host closes the link, then prints its peak stack use (see
+//! [`stack`]) and exits QEMU.
 //!
-//! Features: `dsp` selects snn-core's packed i16 event kernel; `embedded-only` drops the upload
-//! buffer and sizes a static workspace for the embedded model (a deployed controller's footprint).
+//! Features: `dsp` selects snn-core's packed i16 event kernel; `embedded-only` is a deployed
+//! controller's footprint: the model compiled in (no parser, no upload buffer), a static
+//! workspace and link buffers sized for it, 32 interrupt vectors and a panic handler that
+//! formats nothing.
 #![no_std]
 #![no_main]
 
 mod server;
+mod stack;
 mod ticks;
 mod transport;
 
@@ -33,22 +37,31 @@ static mut UPLOAD: snn_core::Aligned<UPLOAD_CAPACITY> = snn_core::Aligned([0; UP
 const FRAME: usize = hil_link::MAX_FRAME;
 #[cfg(not(feature = "embedded-only"))]
 const READ: usize = 512;
-/// Without uploads every request and reply of a Hopper/Ant-sized model fits in 256 bytes.
+/// Without uploads, the longest request or reply of the embedded model's sizes.
 #[cfg(feature = "embedded-only")]
-const FRAME: usize = 256;
+const FRAME: usize = {
+    use hil_firmware_actor::{ACT, OBS, OUTPUTS, POPULATIONS};
+    hil_link::wire::link_capacity(OBS, ACT, POPULATIONS, OUTPUTS)
+};
 #[cfg(feature = "embedded-only")]
 const READ: usize = 64;
 
-/// Capacities of the embedded model, written by build.rs.
-#[cfg(feature = "embedded-only")]
-mod dims {
-    include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
-}
-
 /// The workspace: exactly the embedded model's size, in `.bss` so the footprint shows it.
 #[cfg(feature = "embedded-only")]
-static mut WORKSPACE: snn_core::Workspace<snn_core::FixedPath, { dims::STATE }, { dims::WIDTH }> =
-    snn_core::Workspace::new();
+static mut WORKSPACE: hil_firmware_actor::Ws = hil_firmware_actor::Ws::new();
+
+/// The device interrupts of mps2-an386 (32, none of them used): cortex-m-rt would otherwise
+/// reserve all 240 that ARMv7-M allows, 832 bytes of flash more.
+#[cfg(feature = "embedded-only")]
+#[unsafe(link_section = ".vector_table.interrupts")]
+#[unsafe(no_mangle)]
+static __INTERRUPTS: [unsafe extern "C" fn(); 32] = [DefaultHandler; 32];
+
+#[cfg(feature = "embedded-only")]
+unsafe extern "C" {
+    /// cortex-m-rt's handler for every exception and interrupt without one of its own.
+    fn DefaultHandler();
+}
 
 /// Ends the program without formatting anything: QEMU exits with a failure code, a board halts.
 #[cfg(feature = "embedded-only")]
@@ -62,7 +75,8 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 
 #[entry]
 fn main() -> ! {
-    let builtin = snn_core::include_model!(concat!(env!("OUT_DIR"), "/model.snn"));
+    stack::paint();
+    let builtin = hil_firmware_actor::builtin();
     #[cfg(not(feature = "embedded-only"))]
     let upload = {
         let upload = &raw mut UPLOAD;
@@ -70,14 +84,11 @@ fn main() -> ! {
         // reference to it for the program's lifetime.
         unsafe { &mut (*upload).0 }
     };
-    // No buffer: every upload is refused as too large for capacity 0.
-    #[cfg(feature = "embedded-only")]
-    let upload: &mut [u8] = &mut [];
     if let Some(p) = cortex_m::Peripherals::take() {
         ticks::start(p.SYST);
     }
     #[cfg(not(feature = "embedded-only"))]
-    let mut ws = hil_link::ControllerWorkspace::new();
+    let mut ws = hil_firmware_actor::Ws::new();
     #[cfg(not(feature = "embedded-only"))]
     let ws = &mut ws;
     #[cfg(feature = "embedded-only")]
@@ -90,7 +101,11 @@ fn main() -> ! {
         Ok(fifo) => {
             let mut link = server::Link::<_, FRAME, READ>::new(fifo);
             // Returns only when the host has closed the link: the normal way to stop.
+            #[cfg(not(feature = "embedded-only"))]
             let _closed = server::run(&mut link, builtin, upload, ws);
+            #[cfg(feature = "embedded-only")]
+            let _closed = server::run_compiled(&mut link, &hil_firmware_actor::MODEL, builtin, ws);
+            stack::report();
             debug::exit(EXIT_SUCCESS);
         }
         Err(_) => debug::exit(EXIT_FAILURE),

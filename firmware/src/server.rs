@@ -1,18 +1,19 @@
 //! The request loop: load a model, then answer every hil-link request with one response.
+//!
+//! Requests are read and replies written with `hil_link::wire` (postcard's bytes without serde):
+//! observation values stay in the frame buffer until they are converted into the actor's own.
 
 use crate::ticks;
 use crate::transport::Transport;
-use heapless::Vec;
+use hil_firmware_actor::{ACT, OBS, POPULATIONS, Ws};
+use hil_link::wire::{ObservationView, Reply, RequestView, Varints, decode_request, encode_reply};
 use hil_link::{
-    Activity, Actuation, BenchReport, FirmwareError, FrameError, FrameReader, InferFault,
-    KernelChoice, MAX_OBS, McuState, ModelFault, Observation, PROTOCOL_VERSION, REJECTED_SEQ,
-    Request, Response, Scanned, Status, UploadFault,
+    FirmwareError, FrameError, FrameReader, InferFault, McuState, ModelFault, PROTOCOL_VERSION,
+    REJECTED_SEQ, Scanned, Status, UploadFault,
 };
-use snn_core::model::MAX_ACT;
-use snn_core::{Counters, FixedActor, FixedPath, Kernel, Model, Q16, Workspace, crc32};
-
-/// The caller's workspace, of any capacity (inference refuses models that do not fit).
-type Ws<const S: usize, const W: usize> = Workspace<FixedPath, S, W>;
+#[cfg(not(feature = "embedded-only"))]
+use snn_core::crc32;
+use snn_core::{Counters, FixedActor, Kernel, Model, Q16};
 
 /// Frames in and out over a [`Transport`], counting the ones that were rejected.
 ///
@@ -24,6 +25,7 @@ pub struct Link<T: Transport, const F: usize, const R: usize> {
     rx: [u8; R],
     rx_pos: usize,
     rx_len: usize,
+    raw: [u8; F],
     tx: [u8; F],
     rejected: u32,
 }
@@ -37,14 +39,15 @@ impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
             rx: [0; R],
             rx_pos: 0,
             rx_len: 0,
+            raw: [0; F],
             tx: [0; F],
             rejected: 0,
         }
     }
 
     /// Sends `resp` with sequence number `seq`.
-    pub fn send(&mut self, seq: u16, resp: &Response) -> Result<(), T::Error> {
-        match hil_link::encode(seq, resp, &mut self.tx) {
+    pub fn send(&mut self, seq: u16, resp: &Reply<'_>) -> Result<(), T::Error> {
+        match encode_reply(seq, resp, &mut self.raw, &mut self.tx) {
             Ok(n) => self.transport.write_all(&self.tx[..n]),
             // Responses are bounded by the protocol's capacities; a frame that still does not
             // fit is dropped rather than sent truncated, and the host's timeout reports it.
@@ -56,7 +59,7 @@ impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
     pub fn recv<'s>(
         &mut self,
         scratch: &'s mut [u8],
-    ) -> Result<Option<(u16, Request<'s>)>, T::Error> {
+    ) -> Result<Option<(u16, RequestView<'s>)>, T::Error> {
         loop {
             if self.rx_pos == self.rx_len {
                 self.rx_len = self.transport.read(&mut self.rx)?;
@@ -67,7 +70,7 @@ impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
             let error = match self.reader.push(byte) {
                 Scanned::Pending => continue,
                 Scanned::Overflow => FrameError::TooLong,
-                Scanned::Frame(_) => match hil_link::decode(self.reader.frame(), scratch) {
+                Scanned::Frame(_) => match decode_request(self.reader.frame(), scratch) {
                     Ok(request) => return Ok(Some(request)),
                     Err(e) => e,
                 },
@@ -82,7 +85,7 @@ impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
         let rejected_frames = self.rejected;
         self.send(
             REJECTED_SEQ,
-            &Response::Rejected {
+            &Reply::Rejected {
                 error,
                 rejected_frames,
             },
@@ -91,6 +94,7 @@ impl<T: Transport, const F: usize, const R: usize> Link<T, F, R> {
 }
 
 /// Where the current model file lives.
+#[cfg(not(feature = "embedded-only"))]
 #[derive(Clone, Copy)]
 enum Source {
     /// Embedded in flash at build time.
@@ -99,12 +103,30 @@ enum Source {
     Uploaded(usize),
 }
 
+/// Serves `model`, compiled into the firmware from the file `bytes`, until the link fails and
+/// returns that error: with no upload buffer every upload is refused, so nothing else ends it.
+#[cfg(feature = "embedded-only")]
+pub fn run_compiled<T: Transport, const F: usize, const R: usize>(
+    link: &mut Link<T, F, R>,
+    model: &Model<'_>,
+    bytes: &'static [u8],
+    ws: &mut Ws,
+) -> T::Error {
+    let mut scratch = [0u8; F];
+    loop {
+        if let Err(e) = serve(link, model, bytes, 0, ws, &mut scratch, None) {
+            return e;
+        }
+    }
+}
+
 /// Serves requests until the link fails, returning that error.
-pub fn run<T: Transport, const F: usize, const R: usize, const S: usize, const W: usize>(
+#[cfg(not(feature = "embedded-only"))]
+pub fn run<T: Transport, const F: usize, const R: usize>(
     link: &mut Link<T, F, R>,
     builtin: &'static [u8],
     upload: &mut [u8],
-    ws: &mut Ws<S, W>,
+    ws: &mut Ws,
 ) -> T::Error {
     // A frame's payload is never longer than the frame.
     let mut scratch = [0u8; F];
@@ -167,17 +189,18 @@ fn status(
 }
 
 /// Answers requests with `model` until an upload starts; returns its announced length.
-fn serve<T: Transport, const F: usize, const R: usize, const S: usize, const W: usize>(
+fn serve<T: Transport, const F: usize, const R: usize>(
     link: &mut Link<T, F, R>,
     model: &Model<'_>,
     bytes: &[u8],
     cap: usize,
-    ws: &mut Ws<S, W>,
+    ws: &mut Ws,
     scratch: &mut [u8],
     pending: Option<u16>,
 ) -> Result<u32, T::Error> {
-    // load() already checked this; a second failure cannot happen, but is not a panic.
-    let Ok(event) = FixedActor::new(model) else {
+    // load_model (or build.rs, for a compiled-in model) already checked this; a second failure
+    // cannot happen, but is not a panic.
+    let Ok(mut actor) = FixedActor::new(model) else {
         return Err(faulted(
             link,
             ModelFault::Unsupported(InferFault::NotQuantised),
@@ -185,111 +208,162 @@ fn serve<T: Transport, const F: usize, const R: usize, const S: usize, const W: 
             pending,
         ));
     };
-    let dense = event.clone().with_kernel(Kernel::Dense);
     if let Some(seq) = pending {
         let st = status(link.rejected, McuState::Ready, Some((model, bytes)), cap);
-        link.send(seq, &Response::Status(st))?;
+        link.send(seq, &Reply::Status(st))?;
     }
+    let mut values = [Q16::ZERO; OBS];
+    let mut inferred;
     loop {
         let Some((seq, req)) = link.recv(scratch)? else {
             continue;
         };
         let resp = match req {
-            Request::Status => Response::Status(status(
+            RequestView::Status => Reply::Status(status(
                 link.rejected,
                 McuState::Ready,
                 Some((model, bytes)),
                 cap,
             )),
-            Request::Sense(obs) => match sense(&event, ws, &obs) {
-                Ok((action, activity)) => Response::Actuate(Actuation { action, activity }),
-                Err(e) => Response::Error(e),
-            },
-            Request::Bench { obs, kernel } => {
-                let actor = match kernel {
-                    KernelChoice::Event => &event,
-                    KernelChoice::Dense => &dense,
-                };
-                match infer(actor, ws, &obs) {
-                    Ok((action, activity)) => {
-                        let n = model.header.output_neurons();
-                        let output_counts =
-                            Vec::from_slice(&ws.output_counts()[..n]).unwrap_or_default();
-                        Response::Bench(BenchReport {
-                            action,
-                            activity,
-                            output_counts,
-                        })
-                    }
-                    Err(e) => Response::Error(e),
+            RequestView::Sense(obs) => {
+                actor = actor.with_kernel(Kernel::Event);
+                inferred =
+                    observation(obs, &mut values).and_then(|n| infer(&actor, ws, &values, n));
+                match &inferred {
+                    Ok(i) => Reply::Actuate {
+                        action: i.action(),
+                        spikes: i.spikes(),
+                        sops: i.sops,
+                        ticks: i.ticks,
+                    },
+                    Err(e) => Reply::Error(*e),
                 }
             }
-            Request::UploadBegin { len } => {
+            RequestView::Bench { obs, kernel } => {
+                // One actor switched between kernels: a second copy would double its stack.
+                actor = actor.with_kernel(kernel.into());
+                let n = q16(obs, &mut values);
+                inferred = infer(&actor, ws, &values, n);
+                match &inferred {
+                    Ok(i) => Reply::Bench {
+                        action: i.action(),
+                        spikes: i.spikes(),
+                        sops: i.sops,
+                        ticks: i.ticks,
+                        output_counts: &ws.output_counts()[..model.header.output_neurons()],
+                    },
+                    Err(e) => Reply::Error(*e),
+                }
+            }
+            RequestView::UploadBegin { len } => {
                 // Capacity 0 (the embedded-only build) refuses even an empty upload.
                 if len as usize > cap || cap == 0 {
-                    Response::Error(FirmwareError::Upload(UploadFault::TooLarge {
+                    Reply::Error(FirmwareError::Upload(UploadFault::TooLarge {
                         len,
                         capacity: cap as u32,
                     }))
                 } else {
-                    link.send(seq, &Response::UploadAck { received: 0 })?;
+                    link.send(seq, &Reply::UploadAck { received: 0 })?;
                     return Ok(len);
                 }
             }
-            Request::UploadChunk { .. } | Request::UploadEnd { .. } => {
-                Response::Error(FirmwareError::Upload(UploadFault::NotUploading))
+            RequestView::UploadChunk { .. } | RequestView::UploadEnd { .. } => {
+                Reply::Error(FirmwareError::Upload(UploadFault::NotUploading))
             }
         };
         link.send(seq, &resp)?;
     }
 }
 
-type Inferred = (Vec<i32, MAX_ACT>, Activity);
-
-fn sense<const S: usize, const W: usize>(
-    actor: &FixedActor<'_, '_>,
-    ws: &mut Ws<S, W>,
-    obs: &Observation,
-) -> Result<Inferred, FirmwareError> {
-    let mut bits = Vec::<i32, MAX_OBS>::new();
-    obs.to_q16(&mut bits).map_err(FirmwareError::Adc)?;
-    infer(actor, ws, &bits)
+/// The result of one inference, in the firmware's own buffers.
+struct Inferred {
+    action: [i32; ACT],
+    act_dim: usize,
+    spikes: [u32; POPULATIONS],
+    populations: usize,
+    sops: u64,
+    ticks: u64,
 }
 
-/// One inference timed with SysTick; only `infer` itself sits between the two readings.
-fn infer<const S: usize, const W: usize>(
-    actor: &FixedActor<'_, '_>,
-    ws: &mut Ws<S, W>,
-    obs_bits: &[i32],
-) -> Result<Inferred, FirmwareError> {
-    let mut obs = [Q16::ZERO; MAX_OBS];
-    let obs = &mut obs[..obs_bits.len()];
-    for (q, &b) in obs.iter_mut().zip(obs_bits) {
+impl Inferred {
+    fn action(&self) -> &[i32] {
+        &self.action[..self.act_dim]
+    }
+
+    fn spikes(&self) -> &[u32] {
+        &self.spikes[..self.populations]
+    }
+}
+
+/// Copies Q15.16 bits into `out`, as many as fit; returns how many the request carried.
+fn q16(values: Varints<'_>, out: &mut [Q16; OBS]) -> usize {
+    for (q, b) in out.iter_mut().zip(values.i32s()) {
         *q = Q16::from_bits(b);
     }
-    let act_dim = actor.model().header.act_dim as usize;
-    let mut action = [Q16::ZERO; MAX_ACT];
+    values.len()
+}
+
+/// The observation as Q15.16 in `out` (as many values as fit) and how many the request carried;
+/// ADC counts are converted, and the first count that does not convert is the error.
+fn observation(obs: ObservationView<'_>, out: &mut [Q16; OBS]) -> Result<usize, FirmwareError> {
+    match obs {
+        ObservationView::Q16(values) => Ok(q16(values, out)),
+        ObservationView::Adc {
+            bits,
+            full_scale,
+            counts,
+        } => {
+            for (i, c) in counts.u16s().enumerate() {
+                let b = hil_link::adc::to_q16(c, bits, full_scale).map_err(FirmwareError::Adc)?;
+                if let Some(q) = out.get_mut(i) {
+                    *q = Q16::from_bits(b);
+                }
+            }
+            Ok(counts.len())
+        }
+    }
+}
+
+/// One inference on the first `n` values of `obs`, timed with SysTick; only the inference itself
+/// sits between the two readings.
+fn infer(
+    actor: &FixedActor<'_, '_>,
+    ws: &mut Ws,
+    obs: &[Q16; OBS],
+    n: usize,
+) -> Result<Inferred, FirmwareError> {
+    let h = &actor.model().header;
+    // More values than the buffer holds is more than the model takes: snn-core's own error.
+    let Some(obs) = obs.get(..n) else {
+        return Err(FirmwareError::Infer(InferFault::ObservationLength {
+            expected: h.obs_dim,
+            got: n as u16,
+        }));
+    };
+    let act_dim = h.act_dim as usize;
+    let mut action = [Q16::ZERO; ACT];
     let mut counters = Counters::default();
     let start = ticks::now();
-    let result = actor.infer(ws, obs, &mut action[..act_dim], &mut counters);
+    let result = hil_firmware_actor::infer(actor, ws, obs, &mut action[..act_dim], &mut counters);
     let ticks = ticks::now() - start;
     result.map_err(|e| FirmwareError::Infer(InferFault::from(&e)))?;
-    let action = action[..act_dim].iter().map(|q| q.to_bits()).collect();
-    let spikes = counters.spikes[..counters.populations]
-        .iter()
-        .copied()
-        .collect();
-    Ok((
-        action,
-        Activity {
-            spikes,
-            sops: counters.sops,
-            ticks,
-        },
-    ))
+    let mut out = Inferred {
+        action: [0; ACT],
+        act_dim,
+        spikes: [0; POPULATIONS],
+        populations: counters.populations,
+        sops: counters.sops,
+        ticks,
+    };
+    for (o, q) in out.action.iter_mut().zip(&action) {
+        *o = q.to_bits();
+    }
+    out.spikes[..counters.populations].copy_from_slice(&counters.spikes[..counters.populations]);
+    Ok(out)
 }
 
 /// Outcome of an upload.
+#[cfg(not(feature = "embedded-only"))]
 enum Received {
     /// All bytes arrived with the right CRC; `seq` is the UploadEnd to answer.
     Complete {
@@ -303,6 +377,7 @@ enum Received {
 }
 
 /// Receives `len` model bytes into `upload` (already acknowledged by the caller).
+#[cfg(not(feature = "embedded-only"))]
 fn receive<T: Transport, const F: usize, const R: usize>(
     link: &mut Link<T, F, R>,
     upload: &mut [u8],
@@ -316,7 +391,7 @@ fn receive<T: Transport, const F: usize, const R: usize>(
             continue;
         };
         let fault = match req {
-            Request::UploadChunk { offset, data } => {
+            RequestView::UploadChunk { offset, data } => {
                 let end = got + data.len();
                 if offset as usize != got || end > len {
                     UploadFault::OutOfOrder {
@@ -328,14 +403,14 @@ fn receive<T: Transport, const F: usize, const R: usize>(
                     got = end;
                     link.send(
                         seq,
-                        &Response::UploadAck {
+                        &Reply::UploadAck {
                             received: got as u32,
                         },
                     )?;
                     continue;
                 }
             }
-            Request::UploadEnd { crc } => {
+            RequestView::UploadEnd { crc } => {
                 let computed = crc32(&upload[..got]);
                 if got != len {
                     UploadFault::Incomplete {
@@ -351,29 +426,26 @@ fn receive<T: Transport, const F: usize, const R: usize>(
                     return Ok(Received::Complete { seq, len });
                 }
             }
-            Request::UploadBegin { len: new } if new as usize <= upload.len() => {
+            RequestView::UploadBegin { len: new } if new as usize <= upload.len() => {
                 (len, got) = (new as usize, 0);
-                link.send(seq, &Response::UploadAck { received: 0 })?;
+                link.send(seq, &Reply::UploadAck { received: 0 })?;
                 continue;
             }
-            Request::UploadBegin { len: new } => UploadFault::TooLarge {
+            RequestView::UploadBegin { len: new } => UploadFault::TooLarge {
                 len: new,
                 capacity: upload.len() as u32,
             },
-            Request::Status => {
+            RequestView::Status => {
                 let st = status(link.rejected, McuState::Uploading, None, upload.len());
-                link.send(seq, &Response::Status(st))?;
+                link.send(seq, &Reply::Status(st))?;
                 continue;
             }
-            Request::Sense(_) | Request::Bench { .. } => {
-                link.send(
-                    seq,
-                    &Response::Error(FirmwareError::Upload(UploadFault::Busy)),
-                )?;
+            RequestView::Sense(_) | RequestView::Bench { .. } => {
+                link.send(seq, &Reply::Error(FirmwareError::Upload(UploadFault::Busy)))?;
                 continue;
             }
         };
-        link.send(seq, &Response::Error(FirmwareError::Upload(fault)))?;
+        link.send(seq, &Reply::Error(FirmwareError::Upload(fault)))?;
         return Ok(Received::Aborted);
     }
 }
@@ -385,7 +457,7 @@ fn faulted<T: Transport, const F: usize, const R: usize>(
     scratch: &mut [u8],
     pending: Option<u16>,
 ) -> T::Error {
-    let resp = Response::Error(FirmwareError::Model(fault));
+    let resp = Reply::Error(FirmwareError::Model(fault));
     if let Some(seq) = pending
         && let Err(e) = link.send(seq, &resp)
     {
