@@ -78,6 +78,7 @@ install_qemu() {
 build_firmware() {
     local elf="$root/firmware/target/thumbv7em-none-eabihf/release/hil-firmware"
     local dsp_elf="$root/firmware/target/dsp/thumbv7em-none-eabihf/release/hil-firmware"
+    local embedded_elf="$root/firmware/target/thumbv7em-none-eabihf/embedded/hil-firmware"
     command -v cargo >/dev/null || fail "cargo is needed to build the firmware"
     # cargo rebuilds only what changed; SNN_MODEL is cleared so the ELF embeds the golden lif_i16 the tests expect.
     step "building the firmware (firmware/, release, embedded model snn-core/tests/golden/lif_i16.snn)"
@@ -89,6 +90,11 @@ build_firmware() {
     (cd "$root/firmware" && env -u SNN_MODEL cargo build --release --quiet --features dsp --target-dir target/dsp) \
         || fail "the dsp firmware did not build (cd firmware && cargo build --release --features dsp --target-dir target/dsp)"
     [[ -f "$dsp_elf" ]] || fail "the dsp firmware build produced no $dsp_elf"
+    # The deployed-controller footprint: its own profile directory, so again nothing is invalidated.
+    step "building the embedded-only firmware (--profile embedded --features embedded-only,dsp, model firmware/models/hopper-i8.snn)"
+    (cd "$root/firmware" && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded --quiet --features embedded-only,dsp) \
+        || fail "the embedded-only firmware did not build (cd firmware && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded --features embedded-only,dsp)"
+    [[ -f "$embedded_elf" ]] || fail "the embedded-only firmware build produced no $embedded_elf"
 }
 
 install_mujoco

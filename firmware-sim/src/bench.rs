@@ -122,6 +122,12 @@ pub fn random_obs(rng: &mut ChaCha8Rng, n: usize) -> Vec<i32> {
         .collect()
 }
 
+/// The bench's `samples` observations of dimension `dim` for `seed`.
+pub fn observations(seed: u64, samples: usize, dim: usize) -> Vec<Vec<i32>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
+    (0..samples).map(|_| random_obs(&mut rng, dim)).collect()
+}
+
 /// A benchmarked kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BenchKernel {
@@ -224,10 +230,7 @@ pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, B
             d.load_model(&bytes)?;
         }
         let mut host = HostMcu::new(&bytes);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5);
-        let obs: Vec<Vec<i32>> = (0..samples)
-            .map(|_| random_obs(&mut rng, shape.obs))
-            .collect();
+        let obs = observations(seed, samples, shape.obs);
         let mut config = Config {
             shape,
             format,

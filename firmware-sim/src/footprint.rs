@@ -1,6 +1,12 @@
-//! Flash and RAM footprint of a firmware ELF, by section.
+//! Flash and RAM footprint of a firmware ELF, by section, and its measured peak stack.
 
+use crate::bench::random_obs;
+use crate::controller::{Controller, ControllerError};
+use crate::qemu::{QemuConfig, QemuMcu};
+use hil_link::{KernelChoice, Observation, Request};
 use object::{Object, ObjectSection};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// Section sizes in bytes (`.text` includes the vector table, as `size` counts it).
@@ -74,6 +80,57 @@ pub fn footprint(elf: &Path) -> Result<Footprint, FootprintError> {
     Ok(f)
 }
 
+/// Runs every kind of request once on the firmware under QEMU and returns its peak stack use.
+///
+/// The firmware paints its stack at boot and reports the high-water mark when the link closes
+/// (`firmware/src/stack.rs`); besides both kernels and both observation encodings this covers
+/// the error paths: a corrupt frame, a stray upload chunk and an upload (refused, or begun and
+/// aborted).
+pub fn peak_stack(config: &QemuConfig) -> Result<u64, ControllerError> {
+    let mut mcu = QemuMcu::start(config)?;
+    let status = mcu.status()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0x57ac);
+    let obs = random_obs(&mut rng, status.obs_dim as usize);
+    for kernel in [KernelChoice::Event, KernelChoice::Dense] {
+        mcu.bench(&obs, kernel)?;
+    }
+    let q16 = heapless::Vec::from_slice(&obs).map_err(|_| ControllerError::TooLarge("obs"))?;
+    mcu.sense(&Observation::Q16(q16))?;
+    let counts = obs.iter().map(|&b| (2048 + (b >> 10)) as u16);
+    mcu.sense(&Observation::Adc {
+        bits: 12,
+        full_scale: 10 << 16,
+        counts: counts.collect(),
+    })?;
+    // Refusals are the expected answers here; only a dead link is an error.
+    let refused = |r: Result<_, ControllerError>| match r {
+        Err(ControllerError::Rejected { .. } | ControllerError::Firmware(_)) | Ok(_) => Ok(()),
+        Err(e) => Err(e),
+    };
+    refused(mcu.transact_frame(&[1, 2, 3, 0]).map(|_| ()))?;
+    refused(
+        mcu.transact(&Request::UploadChunk {
+            offset: 0,
+            data: &[0; 4],
+        })
+        .map(|_| ()),
+    )?;
+    if mcu.transact(&Request::UploadBegin { len: 8 }).is_ok() {
+        refused(mcu.transact(&Request::UploadEnd { crc: 0 }).map(|_| ()))?;
+    }
+    mcu.status()?;
+    let log = mcu.close()?;
+    stack_high_water(&log).ok_or(ControllerError::Unexpected("close: no stack report"))
+}
+
+/// The peak stack bytes in the firmware's `stack high-water: N B` line of `log`.
+pub fn stack_high_water(log: &str) -> Option<u64> {
+    log.lines()
+        .find_map(|l| l.strip_prefix("stack high-water: "))
+        .and_then(|rest| rest.strip_suffix(" B"))
+        .and_then(|n| n.parse().ok())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,6 +149,16 @@ mod tests {
             footprint(&junk),
             Err(FootprintError::Parse { .. })
         ));
+    }
+
+    #[test]
+    fn the_stack_report_is_found_in_the_log() {
+        assert_eq!(
+            stack_high_water("x\nstack high-water: 2048 B\n"),
+            Some(2048)
+        );
+        assert_eq!(stack_high_water("stack high-water: B\n"), None);
+        assert_eq!(stack_high_water(""), None);
     }
 
     #[test]

@@ -37,6 +37,9 @@ enum Cmd {
         /// The ELF (default: the one ./scripts/setup.sh builds).
         #[arg(long)]
         elf: Option<PathBuf>,
+        /// Also run it under QEMU and measure its peak stack (RAM = .data + .bss + stack).
+        #[arg(long)]
+        stack: bool,
     },
     /// Writes a random Hopper- or Ant-shaped model (the bench's), e.g. to embed with SNN_MODEL.
     RandomModel {
@@ -262,12 +265,17 @@ fn main() -> Result<()> {
             println!();
             print_footprint(&config.elf)?;
         }
-        Cmd::Footprint { elf } => {
-            let elf = match elf {
-                Some(e) => e,
-                None => QemuConfig::locate()?.elf,
+        Cmd::Footprint { elf, stack } => {
+            let config = match elf {
+                Some(e) => QemuConfig::for_elf(e)?,
+                None => QemuConfig::locate()?,
             };
-            print_footprint(&elf)?;
+            print_footprint(&config.elf)?;
+            if stack {
+                let peak = firmware_sim::footprint::peak_stack(&config)?;
+                let ram = footprint(&config.elf)?.ram() + peak;
+                println!("peak stack {peak} B (painted, every request kind), RAM {ram} B");
+            }
         }
         Cmd::RandomModel {
             shape,

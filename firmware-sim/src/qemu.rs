@@ -47,6 +47,11 @@ impl QemuConfig {
         let elf = std::env::var_os("HIL_FIRMWARE_ELF")
             .map(PathBuf::from)
             .unwrap_or_else(default_elf);
+        Self::for_elf(elf)
+    }
+
+    /// The firmware `elf` and QEMU from `PATH` (or `HIL_QEMU`); fails if either is missing.
+    pub fn for_elf(elf: PathBuf) -> Result<Self, ControllerError> {
         // Canonical, so messages show the real path rather than firmware-sim/../firmware.
         let elf = elf.canonicalize().unwrap_or(elf);
         if !elf.is_file() {
@@ -254,6 +259,30 @@ impl QemuMcu {
     /// QEMU's output (semihosting console and errors) so far.
     pub fn log(&self) -> String {
         std::fs::read_to_string(self.dir.path().join("qemu.log")).unwrap_or_default()
+    }
+
+    /// Closes the link, waits for the firmware to exit on its own and returns QEMU's output.
+    pub fn close(mut self) -> Result<String, ControllerError> {
+        self.tx = None;
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().map_err(io("wait for QEMU"))? {
+                return if status.success() {
+                    Ok(self.log())
+                } else {
+                    Err(ControllerError::Exited {
+                        status: status.to_string(),
+                        log: self.log(),
+                    })
+                };
+            }
+            if Instant::now() >= deadline {
+                return Err(ControllerError::Timeout {
+                    after: self.timeout,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 
     fn next_seq(&mut self) -> u16 {
