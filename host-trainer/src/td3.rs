@@ -95,6 +95,8 @@ pub struct Proxy {
     pub iters: usize,
     /// Loss reduction.
     pub loss: ProxyLoss,
+    /// Split each Adam step between two threads (bitwise the same result).
+    pub two_threads: bool,
     d_out: Vec<f32>,
 }
 
@@ -107,6 +109,7 @@ impl Proxy {
             adam,
             iters,
             loss,
+            two_threads: false,
             d_out: Vec::new(),
         }
     }
@@ -129,7 +132,11 @@ impl Proxy {
             *d = 2.0 * e / denom;
         }
         self.net.backward(g, &self.d_out);
-        self.adam.step(&mut self.net.params);
+        if self.two_threads {
+            self.adam.step_two_threads(&mut self.net.params);
+        } else {
+            self.adam.step(&mut self.net.params);
+        }
         (sum / f64::from(denom)) as f32
     }
 }
@@ -257,7 +264,10 @@ impl<A: Actor> Td3<A> {
         actor.set_threads(threads);
         match &mut target {
             Target::Polyak(t) => t.set_threads(threads),
-            Target::Proxy(p) => p.net.set_data_parallel(threads > 1),
+            Target::Proxy(p) => {
+                p.net.set_data_parallel(threads > 1);
+                p.two_threads = threads > 1;
+            }
         }
         let actor_adam = Adam::new(actor.params().len(), actor_lr);
         let critic_adam = Adam::new(critic.params.len(), critic_lr);
@@ -359,7 +369,11 @@ impl<A: Actor> Td3<A> {
             let (loss, d_act) = self.critic.actor_loss_grad(&k.narrow, &self.batch.obs, a);
             stats.actor_loss = Some(loss);
             self.actor.backward(&ka, d_act);
-            self.actor_adam.step(self.actor.params_mut());
+            if self.threads > 1 {
+                self.actor_adam.step_two_threads(self.actor.params_mut());
+            } else {
+                self.actor_adam.step(self.actor.params_mut());
+            }
             let tau = self.hyper.tau;
             self.critic_target
                 .params
