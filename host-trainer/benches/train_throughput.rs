@@ -8,7 +8,7 @@
 //! runs from their checkpoints for N steps (the runs themselves are not touched).
 
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
-use host_trainer::train::{self, CHECKPOINT, RunControl};
+use host_trainer::train::{self, CHECKPOINT, ResumeChanges, RunControl};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
@@ -145,8 +145,14 @@ fn main() -> anyhow::Result<()> {
                 stop: &stop,
                 halt_after: Some(at + steps),
             };
-            let summary = train::resume(&dir, &ctl)?;
-            let label = format!("{} ({env}, {method}) from step {at}", from.display());
+            // The run may have been trained on another thread count.
+            let changes = ResumeChanges {
+                threads: Some(threads),
+                steps: None,
+            };
+            let summary = train::resume_with(&dir, &changes, &ctl)?;
+            let name = from.file_name().unwrap_or_default().to_string_lossy();
+            let label = format!("{name} ({env}, {method}) from step {at}");
             print_row(&label, &env, &method, summary.train_steps_per_s);
             std::fs::remove_dir_all(&dir)?;
         }
