@@ -913,30 +913,34 @@ impl NeuronRange<'_> {
         c.fill(0.0);
         v.fill(0.0);
         u.fill(0.0);
+        // Zipped slices, not indices: without bounds checks the LIF and CLIF loops vectorise.
         for (t, cur) in cur.iter().enumerate() {
             let (h, s) = (&mut *h[t], &mut *s[t]);
+            let out = h.iter_mut().zip(s.iter_mut());
             match d.kind {
                 NeuronKind::Lif => {
-                    for k in 0..cur.len() {
-                        let f = d.lif(&mut v[k], cur[k]);
-                        h[k] = f.h;
-                        s[k] = f.spike as u8 as f32;
+                    for ((h, s), (v, &i)) in out.zip(v.iter_mut().zip(cur.iter())) {
+                        let f = d.lif(v, i);
+                        *h = f.h;
+                        *s = f.spike as u8 as f32;
                     }
                 }
                 NeuronKind::Clif => {
-                    for k in 0..cur.len() {
-                        let f = d.clif(&mut c[k], &mut v[k], cur[k]);
-                        h[k] = f.h;
-                        s[k] = f.spike as u8 as f32;
+                    let state = c.iter_mut().zip(v.iter_mut());
+                    for ((h, s), ((c, v), &i)) in out.zip(state.zip(cur.iter())) {
+                        let f = d.clif(c, v, i);
+                        *h = f.h;
+                        *s = f.spike as u8 as f32;
                     }
                 }
                 NeuronKind::Dn => {
-                    let vs = &mut *v_start[t];
-                    for k in 0..cur.len() {
-                        vs[k] = v[k];
-                        let f = d.dn(&mut c[k], &mut v[k], &mut u[k], cur[k]);
-                        h[k] = f.h;
-                        s[k] = f.spike as u8 as f32;
+                    let state = c.iter_mut().zip(v.iter_mut()).zip(u.iter_mut());
+                    let inputs = v_start[t].iter_mut().zip(cur.iter());
+                    for ((h, s), (((c, v), u), (vs, &i))) in out.zip(state.zip(inputs)) {
+                        *vs = *v;
+                        let f = d.dn(c, v, u, i);
+                        *h = f.h;
+                        *s = f.spike as u8 as f32;
                     }
                 }
             }
@@ -1027,8 +1031,11 @@ impl BpttRange<'_> {
                 let clif = d.kind == NeuronKind::Clif;
                 let (gh_next, gc_next) = (g0, g1);
                 for t in (0..h.len()).rev() {
-                    let (h, s, d_s, d_i) = (h[t], s[t], d_s[t], &mut *d_i[t]);
-                    for k in 0..h.len() {
+                    // Every slice cut to one length, so the indexing below needs no bounds checks.
+                    let n = h[t].len();
+                    let (h, s, d_s, d_i) = (h[t], &s[t][..n], &d_s[t][..n], &mut d_i[t][..n]);
+                    let (gh_next, gc_next) = (&mut gh_next[..n], &mut gc_next[..n]);
+                    for k in 0..n {
                         let gs = d_s[k]
                             + if through {
                                 -lam * h[k] * gh_next[k]
@@ -1052,8 +1059,12 @@ impl BpttRange<'_> {
                     (d.i_decay, d.v_reset, d.theta_s, d.theta_v, d.theta_u);
                 let (gvp_next, gup_next, gc_next) = (g0, g1, g2);
                 for t in (0..h.len()).rev() {
-                    let (v, s, vs, d_s, d_i) = (h[t], s[t], v_start[t], d_s[t], &mut *d_i[t]);
-                    for k in 0..v.len() {
+                    let n = h[t].len();
+                    let (v, s, vs) = (h[t], &s[t][..n], &v_start[t][..n]);
+                    let (d_s, d_i) = (&d_s[t][..n], &mut d_i[t][..n]);
+                    let (gvp_next, gup_next, gc_next) =
+                        (&mut gvp_next[..n], &mut gup_next[..n], &mut gc_next[..n]);
+                    for k in 0..n {
                         let gs = d_s[k]
                             + if through {
                                 gvp_next[k] * (r - v[k]) + gup_next[k] * th_s
