@@ -13,8 +13,7 @@ use crate::qemu::{QemuConfig, QemuMcu};
 use hil_link::KernelChoice;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use snn_core::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
-use snn_core::{LayerSpec, ModelSpec, NeuronKind, NeuronParams, Q16, WeightFormat};
+use snn_core::{ModelSpec, NeuronKind, Q16, WeightFormat};
 use std::path::{Path, PathBuf};
 
 /// A task's observation and action dimensions.
@@ -45,53 +44,10 @@ pub const HIDDEN: [usize; 2] = [256, 256];
 /// Neurons per observation / action dimension.
 const POP: usize = 10;
 
-/// A random LIF actor of `shape` with two hidden layers of 256, T = 5.
+/// A random LIF actor of `shape` with two hidden layers of 256, T = 5 (snn-core's test recipe
+/// at gain 2).
 pub fn random_spec(seed: u64, shape: Shape) -> ModelSpec {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let gain = 2.0f32;
-    let mut widths = vec![shape.obs * POP];
-    widths.extend_from_slice(&HIDDEN);
-    widths.push(shape.act * POP);
-    let layers = widths
-        .windows(2)
-        .map(|w| {
-            let (i, o) = (w[0], w[1]);
-            let bound = gain / (i as f32).sqrt();
-            LayerSpec {
-                weights: (0..i * o)
-                    .map(|_| rng.random_range(-bound..bound))
-                    .collect(),
-                bias: (0..o)
-                    .map(|_| rng.random_range(-bound..bound) + 0.15)
-                    .collect(),
-            }
-        })
-        .collect();
-    let dec_bound = 1.0 / (POP as f32).sqrt();
-    ModelSpec {
-        neuron: NeuronParams::reference(NeuronKind::Lif),
-        timesteps: 5,
-        obs_dim: shape.obs,
-        act_dim: shape.act,
-        enc_pop: POP,
-        dec_pop: POP,
-        enc_threshold: REFERENCE_THRESHOLD,
-        enc_mu: (0..shape.obs * POP)
-            .map(|k| reference_mean(k % POP, POP) + rng.random_range(-0.05..0.05))
-            .collect(),
-        enc_sigma: (0..shape.obs * POP)
-            .map(|_| REFERENCE_SIGMA * rng.random_range(0.8..1.2))
-            .collect(),
-        layers,
-        dec_w: (0..shape.act * POP)
-            .map(|_| rng.random_range(-dec_bound..dec_bound) * 3.0)
-            .collect(),
-        dec_b: (0..shape.act)
-            .map(|_| rng.random_range(-dec_bound..dec_bound))
-            .collect(),
-        action_low: vec![-1.0; shape.act],
-        action_high: vec![1.0; shape.act],
-    }
+    snn_core::random_spec(seed, NeuronKind::Lif, shape.obs, shape.act, &HIDDEN, 2.0)
 }
 
 /// `spec` with every weight scaled by 0.03 but one per layer at 1.0, which sets the i16 scale.

@@ -39,4 +39,4 @@ pub use network::{
 pub use neuron::{Dynamics, NeuronKind, NeuronParams};
 pub use scalar::{Q16, Scalar};
 #[cfg(feature = "std")]
-pub use write::{AlignedBuf, LayerSpec, ModelSpec};
+pub use write::{AlignedBuf, LayerSpec, ModelSpec, random_spec};

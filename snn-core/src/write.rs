@@ -287,3 +287,66 @@ impl AlignedBuf {
         Model::from_bytes(self.bytes())
     }
 }
+
+/// A random model of the given shape (10 encoder and decoder neurons per dimension, T = 5) for
+/// tests, benchmarks and firmware-sim's `random-model`, fixed by `seed`.
+///
+/// Weights and biases are PyTorch-default uniform draws scaled by `gain`; `gain` > 1 raises firing
+/// toward what trained actors show (15-35 %), and biases get a positive offset so deep layers do
+/// not fall silent. Encoder means and widths are jittered around the reference encoder.
+pub fn random_spec(
+    seed: u64,
+    kind: crate::NeuronKind,
+    obs: usize,
+    act: usize,
+    hidden: &[usize],
+    gain: f32,
+) -> ModelSpec {
+    use crate::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let pop = 10;
+    let mut widths = std::vec![obs * pop];
+    widths.extend_from_slice(hidden);
+    widths.push(act * pop);
+    let layers = widths
+        .windows(2)
+        .map(|w| {
+            let (i, o) = (w[0], w[1]);
+            let bound = gain / libm::sqrtf(i as f32);
+            LayerSpec {
+                weights: (0..i * o)
+                    .map(|_| rng.random_range(-bound..bound))
+                    .collect(),
+                bias: (0..o)
+                    .map(|_| rng.random_range(-bound..bound) + 0.15)
+                    .collect(),
+            }
+        })
+        .collect();
+    let dec_bound = 1.0 / libm::sqrtf(pop as f32);
+    ModelSpec {
+        neuron: NeuronParams::reference(kind),
+        timesteps: 5,
+        obs_dim: obs,
+        act_dim: act,
+        enc_pop: pop,
+        dec_pop: pop,
+        enc_threshold: REFERENCE_THRESHOLD,
+        enc_mu: (0..obs * pop)
+            .map(|k| reference_mean(k % pop, pop) + rng.random_range(-0.05..0.05))
+            .collect(),
+        enc_sigma: (0..obs * pop)
+            .map(|_| REFERENCE_SIGMA * rng.random_range(0.8..1.2))
+            .collect(),
+        layers,
+        dec_w: (0..act * pop)
+            .map(|_| rng.random_range(-dec_bound..dec_bound) * 3.0)
+            .collect(),
+        dec_b: (0..act)
+            .map(|_| rng.random_range(-dec_bound..dec_bound))
+            .collect(),
+        action_low: std::vec![-1.0; act],
+        action_high: std::vec![1.0; act],
+    }
+}
