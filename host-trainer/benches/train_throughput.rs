@@ -5,7 +5,8 @@
 //! [--from RUN_DIR ...]`. Without `--from`, PT-LIF (K = 3 and K = 1), vanilla LIF and ANN TD3 each
 //! start fresh (25,000 random steps, then N = 2,000 training steps). A freshly initialised spiking
 //! actor fires less than a trained one, so `--from runs/NAME` instead continues copies of trained
-//! runs from their checkpoints for N steps (the runs themselves are not touched).
+//! runs from their checkpoints for N steps, finished runs too (the runs themselves are not
+//! touched).
 
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
 use host_trainer::train::{self, CHECKPOINT, ResumeChanges, RunControl};
@@ -139,6 +140,9 @@ fn main() -> anyhow::Result<()> {
                 _ => cfg.method(),
             };
             let (env, at) = (cfg.env.clone(), ck.meta.t);
+            // A finished run gets budget for N more steps.
+            let budget = (at + steps).saturating_sub(cfg.start_steps) + 1;
+            let budget = cfg.steps.max(budget);
             drop(ck);
             let ctl = RunControl {
                 progress: false,
@@ -148,7 +152,7 @@ fn main() -> anyhow::Result<()> {
             // The run may have been trained on another thread count.
             let changes = ResumeChanges {
                 threads: Some(threads),
-                steps: None,
+                steps: Some(budget),
             };
             let summary = train::resume_with(&dir, &changes, &ctl)?;
             let name = from.file_name().unwrap_or_default().to_string_lossy();
