@@ -257,10 +257,13 @@ impl Proxy {
     }
 
     fn step(&mut self, g: &dyn Gemm) {
-        black_box(
-            self.proxy
-                .regression_step(g, &self.obs, &self.target, &mut self.opt),
-        );
+        black_box(self.proxy.regression_step(
+            g,
+            &self.obs,
+            &self.target,
+            self.target.len(),
+            &mut self.opt,
+        ));
     }
 
     fn flops(&self) -> u64 {

@@ -52,6 +52,38 @@ fn median_ms<A: Actor>(
     t[t.len() / 2]
 }
 
+/// A TD3 learner with the reference learning rates and hyper-parameters.
+fn learner<A: Actor>(
+    actor: A,
+    critic: TwinCritic,
+    target: Target<A>,
+    (low, high): (&[f32], &[f32]),
+    obs: usize,
+    threads: usize,
+) -> Td3<A> {
+    Td3::new(
+        actor,
+        3e-4,
+        critic,
+        3e-4,
+        target,
+        Hyper::default(),
+        low,
+        high,
+        obs,
+        threads,
+    )
+}
+
+/// One table row: time, dense-equivalent GFLOP and the rate they imply.
+fn report(shape: &str, method: &str, ms: f64, flops: f64) {
+    println!(
+        "| {shape} | {method} | {ms:.2} | {:.3} | {:.1} |",
+        flops / 1e9,
+        flops / ms / 1e6
+    );
+}
+
 fn mlp_flops(sizes: &[usize], rows: usize) -> f64 {
     sizes
         .windows(2)
@@ -76,10 +108,7 @@ fn main() {
         .num_threads(threads)
         .build_global()
         .ok();
-    println!(
-        "threads: {threads}; batch {N}; spike products {kernel:?}; peak ~{:.0} GFLOP/s",
-        46.7 * threads as f64
-    );
+    println!("threads: {threads}; batch {N}; spike products {kernel:?}");
     println!("| shape | method | ms / update | GFLOP / update | GFLOP/s |");
     println!("|---|---|---|---|---|");
     for (name, obs, act) in [("Hopper", 11usize, 3usize), ("Ant", 27, 8)] {
@@ -135,50 +164,20 @@ fn main() {
             )
             .unwrap();
             let target = Target::Proxy(Box::new(Proxy::new(proxy, 1e-3, k, ProxyLoss::Mean)));
-            let mut td3 = Td3::new(
-                snn(),
-                3e-4,
-                critic(),
-                3e-4,
-                target,
-                Hyper::default(),
-                &low,
-                &high,
-                obs,
-                threads,
-            );
+            let mut td3 = learner(snn(), critic(), target, (&low, &high), obs, threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = k as f64 * (snn_fwd + proxy_step)
                 + mlp_flops(&proxy_sizes, N)
                 + critic_f
                 + 0.5 * snn_step;
-            println!(
-                "| {name} | PT-LIF K={k} | {ms:.2} | {:.3} | {:.1} |",
-                flops / 1e9,
-                flops / ms / 1e6
-            );
+            report(name, &format!("PT-LIF K={k}"), ms, flops);
         }
         {
             let target = Target::Polyak(snn());
-            let mut td3 = Td3::new(
-                snn(),
-                3e-4,
-                critic(),
-                3e-4,
-                target,
-                Hyper::default(),
-                &low,
-                &high,
-                obs,
-                threads,
-            );
+            let mut td3 = learner(snn(), critic(), target, (&low, &high), obs, threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = snn_fwd + critic_f + 0.5 * snn_step;
-            println!(
-                "| {name} | vanilla LIF | {ms:.2} | {:.3} | {:.1} |",
-                flops / 1e9,
-                flops / ms / 1e6
-            );
+            report(name, "vanilla LIF", ms, flops);
         }
         {
             let ann = || {
@@ -191,15 +190,11 @@ fn main() {
                 )
                 .unwrap()
             };
-            let mut td3 = Td3::new(
+            let mut td3 = learner(
                 ann(),
-                3e-4,
                 critic(),
-                3e-4,
                 Target::Polyak(ann()),
-                Hyper::default(),
-                &low,
-                &high,
+                (&low, &high),
                 obs,
                 threads,
             );
@@ -207,11 +202,7 @@ fn main() {
             let flops = mlp_flops(&ann_sizes, N)
                 + critic_f
                 + 0.5 * (3.0 * mlp_flops(&ann_sizes, N) + 3.0 * mlp_flops(&critic_sizes, N));
-            println!(
-                "| {name} | ANN TD3 | {ms:.2} | {:.3} | {:.1} |",
-                flops / 1e9,
-                flops / ms / 1e6
-            );
+            report(name, "ANN TD3", ms, flops);
         }
     }
 }

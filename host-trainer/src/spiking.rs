@@ -150,8 +150,6 @@ pub struct SpikingActor {
     trace: Trace,
     threads: usize,
     spike_kernel: SpikeKernel,
-    /// Per layer, whether the last forward pass used the dense product (backward follows it).
-    dense: Vec<bool>,
     w_t: Vec<Vec<f32>>,
     current: Vec<f32>,
     grad_a: Vec<f32>,
@@ -235,7 +233,6 @@ impl SpikingActor {
             trace,
             threads: 1,
             spike_kernel: SpikeKernel::Auto,
-            dense: vec![false; widths.len() - 1],
             w_t: widths.windows(2).map(|w| vec![0.0; w[0] * w[1]]).collect(),
             current: vec![0.0; t * max_rows * widest],
             grad_a: vec![0.0; t * max_rows * widest],
@@ -257,9 +254,13 @@ impl SpikingActor {
         self.spike_kernel = kernel;
     }
 
-    /// Per spiking layer, whether the last forward pass computed its currents with the GEMM.
-    pub fn dense_layers(&self) -> &[bool] {
-        &self.dense
+    /// Whether spike products over `rows` observations use the GEMM (else the event order).
+    pub fn uses_gemm(&self, rows: usize) -> bool {
+        match self.spike_kernel {
+            SpikeKernel::Event => false,
+            SpikeKernel::Dense => true,
+            SpikeKernel::Auto => rows >= DENSE_MIN_ROWS,
+        }
     }
 
     /// Observation dimension.
@@ -318,6 +319,7 @@ impl SpikingActor {
         );
         let (t_steps, pe) = (self.config.timesteps, self.config.enc_pop);
         let n_enc = self.obs_dim * pe;
+        let gemm = self.uses_gemm(rows);
         let p = &self.params.values;
         let tr = &mut self.trace;
         tr.rows = rows;
@@ -356,12 +358,7 @@ impl SpikingActor {
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let cur = &mut self.current[..t_steps * rows * n];
             let s_in = &tr.spikes[l][..t_steps * rows * n_in];
-            self.dense[l] = match self.spike_kernel {
-                SpikeKernel::Event => false,
-                SpikeKernel::Dense => true,
-                SpikeKernel::Auto => rows >= DENSE_MIN_ROWS,
-            };
-            if self.dense[l] {
+            if gemm {
                 layer.forward(g, p, s_in, cur);
             } else {
                 let w_t = &mut self.w_t[l];
@@ -443,10 +440,11 @@ impl SpikingActor {
     }
 
     /// Writes (not accumulates) the gradients of `Σ d_act · action` of the last forward pass into
-    /// `params.grads`; each layer's weight gradient uses the product kind its forward pass used.
+    /// `params.grads`; the weight gradients use the same product kind as the forward pass.
     pub fn backward(&mut self, g: &dyn Gemm, d_act: &[f32]) {
         let tr = &self.trace;
         let rows = tr.rows;
+        let gemm = self.uses_gemm(rows);
         let (t_steps, pe, pd, act) = (
             self.config.timesteps,
             self.config.enc_pop,
@@ -523,7 +521,7 @@ impl SpikingActor {
             };
             on_halves(work, width, self.threads, BpttRange::split, BpttRange::run);
             let s_in = &tr.spikes[l][..t_steps * rows * n_in];
-            if self.dense[l] {
+            if gemm {
                 // dW (n × n_in) = dIᵀ · S over all T·B rows.
                 let dims = Dims {
                     m: n,

@@ -95,9 +95,6 @@ pub struct Proxy {
     pub iters: usize,
     /// Loss reduction.
     pub loss: ProxyLoss,
-    /// Split each Adam step between two threads (bitwise the same result).
-    pub two_threads: bool,
-    d_out: Vec<f32>,
 }
 
 impl Proxy {
@@ -109,35 +106,17 @@ impl Proxy {
             adam,
             iters,
             loss,
-            two_threads: false,
-            d_out: Vec::new(),
         }
     }
 
     /// One Adam step of the proxy toward `target` actions on `obs`; returns the loss before the step.
     fn step(&mut self, g: &dyn Gemm, obs: &[f32], target: &[f32]) -> f32 {
-        let rows = obs.len() / self.net.mlp().in_dim();
-        let pred = self.net.forward(g, obs);
-        let n = pred.len();
-        self.d_out.resize(n, 0.0);
-        // d/dpred of Σ(pred − y)² / denom.
         let denom = match self.loss {
-            ProxyLoss::Mean => n as f32,
-            ProxyLoss::SumOverActions => rows as f32,
+            ProxyLoss::Mean => target.len(),
+            ProxyLoss::SumOverActions => obs.len() / self.net.mlp().in_dim(),
         };
-        let mut sum = 0.0f64;
-        for ((d, &p), &y) in self.d_out.iter_mut().zip(pred).zip(target) {
-            let e = p - y;
-            sum += f64::from(e) * f64::from(e);
-            *d = 2.0 * e / denom;
-        }
-        self.net.backward(g, &self.d_out);
-        if self.two_threads {
-            self.adam.step_two_threads(&mut self.net.params);
-        } else {
-            self.adam.step(&mut self.net.params);
-        }
-        (sum / f64::from(denom)) as f32
+        self.net
+            .regression_step(g, obs, target, denom, &mut self.adam)
     }
 }
 
@@ -264,10 +243,8 @@ impl<A: Actor> Td3<A> {
         actor.set_threads(threads);
         match &mut target {
             Target::Polyak(t) => t.set_threads(threads),
-            Target::Proxy(p) => {
-                p.net.set_data_parallel(threads > 1);
-                p.two_threads = threads > 1;
-            }
+            // Data-parallel halves also split the proxy's Adam step between the threads.
+            Target::Proxy(p) => p.net.set_data_parallel(threads > 1),
         }
         let actor_adam = Adam::new(actor.params().len(), actor_lr);
         let critic_adam = Adam::new(critic.params.len(), critic_lr);

@@ -459,7 +459,7 @@ fn check_proxy_regression(parallel: bool) {
         "pre-activation {margin:e} from a kink; pick another seed"
     );
     let mut adam = Adam::new(proxy.params.len(), 1e-3);
-    let loss = proxy.regression_step(&G, &obs, &target, &mut adam);
+    let loss = proxy.regression_step(&G, &obs, &target, target.len(), &mut adam);
     assert!(
         (f64::from(loss) - want).abs() < 1e-6,
         "loss {loss} vs reference {want}"

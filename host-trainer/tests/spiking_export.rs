@@ -162,7 +162,7 @@ fn dense_spike_products_agree_with_the_event_order() {
         let obs = observations(22);
         let event = a.forward(&g, &obs).to_vec();
         let event_counts = trainer_counts(&a);
-        assert!(a.dense_layers().iter().all(|&d| !d));
+        assert!(!a.uses_gemm(ROWS));
         let event_h = a.trace().h.clone();
         a.set_spike_kernel(SpikeKernel::Dense);
         let dense = a.forward(&g, &obs).to_vec();
@@ -173,10 +173,7 @@ fn dense_spike_products_agree_with_the_event_order() {
             .zip(a.trace().h.iter().flatten())
             .map(|(x, y)| (x - y).abs())
             .fold(0f32, f32::max);
-        assert!(
-            a.dense_layers().iter().all(|&d| d),
-            "{kind:?}: the GEMM did not run"
-        );
+        assert!(a.uses_gemm(ROWS), "{kind:?}: the GEMM did not run");
         assert!(h_diff < 1e-4, "{kind:?}: membranes differ by {h_diff}");
         let same = event_counts
             .iter()

@@ -247,6 +247,12 @@ impl TanhScale {
 
 /// Mean squared error over all elements, as `torch.nn.functional.mse_loss` with `reduction='mean'`.
 pub fn mse_loss(pred: &[f32], target: &[f32]) -> f32 {
+    squared_error_loss(pred, target, pred.len())
+}
+
+/// `Σ (pred − target)² / denom`: the MSE for `denom` = the element count, a per-sample sum for
+/// `denom` = the number of rows.
+pub fn squared_error_loss(pred: &[f32], target: &[f32], denom: usize) -> f32 {
     assert_eq!(pred.len(), target.len(), "mse: length mismatch");
     // f64 accumulation keeps the reported loss independent of summation order at the 1e-7 level.
     let sum: f64 = pred
@@ -254,16 +260,21 @@ pub fn mse_loss(pred: &[f32], target: &[f32]) -> f32 {
         .zip(target)
         .map(|(&p, &t)| f64::from(p - t).powi(2))
         .sum();
-    (sum / pred.len() as f64) as f32
+    (sum / denom as f64) as f32
 }
 
 /// Gradient of [`mse_loss`] with respect to `pred`: `d = 2 (pred - target) / n`.
 pub fn mse_backward(pred: &[f32], target: &[f32], dpred: &mut [f32]) {
+    squared_error_backward(pred, target, pred.len(), dpred);
+}
+
+/// Gradient of [`squared_error_loss`] with respect to `pred`: `d = 2 (pred - target) / denom`.
+pub fn squared_error_backward(pred: &[f32], target: &[f32], denom: usize, dpred: &mut [f32]) {
     assert!(
         pred.len() == target.len() && pred.len() == dpred.len(),
         "mse: length mismatch"
     );
-    let k = 2.0 / pred.len() as f32;
+    let k = 2.0 / denom as f32;
     for ((d, &p), &t) in dpred.iter_mut().zip(pred).zip(target) {
         *d = k * (p - t);
     }

@@ -7,7 +7,9 @@ use rand::Rng;
 use super::NnError;
 use super::critic::TwinCritic;
 use super::gemm::Gemm;
-use super::layers::{Linear, TanhScale, mse_backward, mse_loss, relu_backward, relu_forward};
+use super::layers::{
+    Linear, TanhScale, relu_backward, relu_forward, squared_error_backward, squared_error_loss,
+};
 use super::params::{Adam, ParamBuf, ParamLayout};
 
 /// Hidden sizes of TD3's ANN actor and of the critics (sfujim/TD3).
@@ -375,7 +377,8 @@ impl MlpActor {
         }
     }
 
-    /// One regression step onto `target` actions: `MSE(actor(obs), target)` and one Adam step.
+    /// One regression step onto `target` actions: loss `Σ (actor(obs) − target)² / denom` (the
+    /// MSE for `denom = target.len()`) and one Adam step.
     ///
     /// This is the proxy update of Proxy Target (target = the spiking actor's actions, treated as
     /// constants). Returns the loss before the step.
@@ -384,6 +387,7 @@ impl MlpActor {
         g: &dyn Gemm,
         obs: &[f32],
         target: &[f32],
+        denom: usize,
         adam: &mut Adam,
     ) -> f32 {
         let mut d_act = std::mem::take(&mut self.d_act);
@@ -393,8 +397,8 @@ impl MlpActor {
             target.len(),
             "regression: target length mismatch"
         );
-        let loss = mse_loss(pred, target);
-        mse_backward(pred, target, &mut d_act[..target.len()]);
+        let loss = squared_error_loss(pred, target, denom);
+        squared_error_backward(pred, target, denom, &mut d_act[..target.len()]);
         self.backward(g, &d_act[..target.len()]);
         self.d_act = d_act;
         self.adam_step(adam);

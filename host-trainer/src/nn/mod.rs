@@ -17,7 +17,10 @@ pub mod params;
 
 pub use critic::TwinCritic;
 pub use gemm::{Dims, Gemm, GemmKernel, MatRef, Op, Parallelism};
-pub use layers::{Linear, TanhScale, mse_backward, mse_loss, relu_backward, relu_forward};
+pub use layers::{
+    Linear, TanhScale, mse_backward, mse_loss, relu_backward, relu_forward, squared_error_backward,
+    squared_error_loss,
+};
 pub use mlp::{Head, Mlp, MlpActor, PROXY_HIDDEN, TD3_HIDDEN};
 pub use params::{Adam, Init, ParamBuf, ParamLayout};
 
