@@ -13,7 +13,7 @@ use crate::footprint::FootprintError;
 use crate::plant::{Adc, Pwm};
 use crate::qemu::QemuMcu;
 use hil_link::{Activity, Actuation, MAX_FRAME, MAX_RAW, REJECTED_SEQ, Request, Response};
-use host_trainer::env::{Env, EnvError};
+use mujoco_tasks::{Env, EnvError};
 use snn_core::{InferError, ModelError};
 use std::collections::VecDeque;
 use std::path::PathBuf;

@@ -11,7 +11,7 @@ use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
 use crate::host::HostMcu;
 use crate::plant::{Adc, Pwm, default_obs_range};
 use crate::qemu::{QemuConfig, QemuMcu};
-use host_trainer::env::{self, Env};
+use mujoco_tasks::{self as env, Env};
 use serde::Serialize;
 use snn_core::{AlignedBuf, Counters, EnergyModel, F32Actor, F32Path, Model, Workspace};
 use std::path::{Path, PathBuf};

@@ -1,7 +1,7 @@
 //! Export of a trained spiking actor to snn-core's model file, with the deployed actor's returns.
 
 use crate::checkpoint::Checkpoint;
-use crate::env;
+use mujoco_tasks as env;
 use crate::train::{CHECKPOINT, build_spiking, evaluate, mean_std, write_atomic};
 use anyhow::{Context, Result, bail};
 use snn_core::{

@@ -2,7 +2,6 @@
 
 pub mod checkpoint;
 pub mod config;
-pub mod env;
 pub mod export;
 pub mod nn;
 pub mod plot;

@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::Context;
 use clap::Parser;
 use host_trainer::config::TrainConfig;
-use host_trainer::env::{self, ReplayInput};
+use mujoco_tasks::{self as env, ReplayInput};
 use host_trainer::export;
 use host_trainer::train::{self, RunControl};
 use serde::Serialize;

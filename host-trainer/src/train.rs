@@ -2,7 +2,7 @@
 
 use crate::checkpoint::{Checkpoint, CheckpointError, Meta, RngState};
 use crate::config::{ActorKind, TargetKind, TrainConfig};
-use crate::env::{self, Env};
+use mujoco_tasks::{self as env, Env};
 use crate::nn::Adam;
 use crate::nn::{MlpActor, TanhScale, TwinCritic};
 use crate::replay::ReplayBuffer;

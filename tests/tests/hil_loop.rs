@@ -6,7 +6,7 @@ use firmware_sim::hil::{Episode, Hil, HilConfig, InProcessLink};
 use firmware_sim::plant::{Adc, Pwm, default_obs_range};
 use firmware_sim::report::{DEFAULT_ACT_BITS, DEFAULT_OBS_BITS};
 use firmware_sim::{Controller, HostMcu, QemuConfig, QemuMcu};
-use host_trainer::env::{self, Env};
+use mujoco_tasks::{self as env, Env};
 use snn_core::{
     AlignedBuf, Counters, FixedActor, FixedPath, LayerSpec, ModelSpec, NeuronKind, NeuronParams,
     Q16, WeightFormat, Workspace,

@@ -1,4 +1,4 @@
-"""Records reference trajectories of the Gymnasium MuJoCo v4 envs for host-trainer's conformance test.
+"""Records reference trajectories of the Gymnasium MuJoCo v4 envs for mujoco-tasks' conformance test.
 
 Run through run.sh, which pins mujoco==3.17.0 and gymnasium==1.4.0 in a venv. Each case writes one
 gzipped JSON file: the env id and kwargs, and per episode the post-reset qpos/qvel/obs (the Rust replay

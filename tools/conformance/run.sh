@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Regenerates host-trainer's gymnasium conformance fixtures, or prints gymnasium's step rates.
+# Regenerates the mujoco-tasks crate's gymnasium conformance fixtures, or prints gymnasium's step rates.
 #
-#   tools/conformance/run.sh            record into host-trainer/tests/fixtures/
+#   tools/conformance/run.sh            record into mujoco-tasks/tests/fixtures/
 #   tools/conformance/run.sh --timing   print gymnasium env.step() rates per env
 #   tools/conformance/run.sh --out DIR  record somewhere else (e.g. to diff against the committed ones)
 #   tools/conformance/run.sh --check target/debug/host-trainer
@@ -25,6 +25,6 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${pins[@]}"
 
 if [[ $# -eq 0 ]]; then
-    set -- --out "$root/host-trainer/tests/fixtures"
+    set -- --out "$root/mujoco-tasks/tests/fixtures"
 fi
 exec "$venv/bin/python" "$here/record.py" "$@"

@@ -1,14 +1,10 @@
 //! Replays trajectories recorded from gymnasium 1.4.0 + mujoco 3.17.0 (tools/conformance/run.sh)
 //! and requires qpos, qvel, obs, reward, terminated and truncated to be exactly equal.
 
-use std::fs::{self, File};
-use std::io::Read;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-use flate2::read::GzDecoder;
-use host_trainer::env::{self, EnvOptions};
-use serde::Deserialize;
+use common::fixture::{Fixture, fixture_path, load, max_diff};
+use mujoco_tasks as env;
 
 /// Every fixture tools/conformance/record.py writes; a missing one fails the test.
 const FIXTURES: [&str; 11] = [
@@ -24,62 +20,6 @@ const FIXTURES: [&str; 11] = [
     "ant_contact_forces",
     "ant_contact_forces_noterm",
 ];
-
-#[derive(Deserialize)]
-struct Fixture {
-    env: String,
-    options: EnvOptions,
-    episodes: Vec<Episode>,
-}
-
-#[derive(Deserialize)]
-struct Episode {
-    seed: u64,
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
-    obs: Vec<f64>,
-    actions: Vec<Vec<f64>>,
-    steps: Vec<Step>,
-}
-
-#[derive(Deserialize)]
-struct Step {
-    obs: Vec<f64>,
-    reward: f64,
-    terminated: bool,
-    truncated: bool,
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
-}
-
-fn fixture_path(stem: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(format!("{stem}.json.gz"))
-}
-
-fn load(stem: &str) -> Fixture {
-    let path = fixture_path(stem);
-    let mut text = String::new();
-    GzDecoder::new(File::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
-        .read_to_string(&mut text)
-        .unwrap();
-    serde_json::from_str(&text).unwrap()
-}
-
-/// Largest absolute difference; NaN on either side only matches NaN, and counts as infinite otherwise.
-fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len(), "length");
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| match (x.is_nan(), y.is_nan()) {
-            (true, true) => 0.0,
-            (false, false) if x == y => 0.0,
-            (false, false) => (x - y).abs(),
-            _ => f64::INFINITY,
-        })
-        .fold(0.0, f64::max)
-}
 
 #[derive(Default)]
 struct Diffs {
@@ -194,85 +134,7 @@ fn fixtures_cover_the_required_cases() {
     }));
     let total: u64 = FIXTURES
         .iter()
-        .map(|s| fs::metadata(fixture_path(s)).unwrap().len())
+        .map(|s| std::fs::metadata(fixture_path(s)).unwrap().len())
         .sum();
     assert!(total < 3_000_000, "fixtures take {total} bytes");
-}
-
-/// `host-trainer env-replay` prints what gymnasium recorded, one JSON line per step, and stops at
-/// the terminating step.
-#[test]
-fn env_replay_cli_matches_gymnasium() {
-    for (stem, options) in [
-        ("hopper", None),
-        (
-            "ant_contact_forces",
-            Some(r#"{"use_contact_forces": true, "terminate_when_unhealthy": true}"#),
-        ),
-    ] {
-        let fixture = load(stem);
-        let ep = &fixture.episodes[0];
-        assert!(
-            ep.steps.last().unwrap().terminated,
-            "{stem}: the first episode should terminate"
-        );
-        // Extra actions after the terminating step must be ignored.
-        let mut actions = ep.actions.clone();
-        actions.extend(ep.actions.iter().take(5).cloned());
-        let mut input = serde_json::json!({ "qpos": ep.qpos, "qvel": ep.qvel, "actions": actions });
-        if let Some(options) = options {
-            input["options"] = serde_json::from_str(options).unwrap();
-        }
-        let path =
-            std::env::temp_dir().join(format!("env-replay-{}-{stem}.json", std::process::id()));
-        fs::write(&path, serde_json::to_string(&input).unwrap()).unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
-            .args(["env-replay", "--env", &fixture.env, "--input"])
-            .arg(&path)
-            .output()
-            .unwrap();
-        fs::remove_file(&path).unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect();
-        assert_eq!(lines.len(), ep.steps.len(), "{stem}");
-        for (line, want) in lines.iter().zip(&ep.steps) {
-            let obs: Vec<f64> = serde_json::from_value(line["obs"].clone()).unwrap();
-            assert_eq!(max_diff(&obs, &want.obs), 0.0);
-            assert_eq!(line["reward"].as_f64().unwrap(), want.reward);
-            assert_eq!(line["terminated"].as_bool().unwrap(), want.terminated);
-            assert_eq!(line["truncated"].as_bool().unwrap(), want.truncated);
-        }
-    }
-}
-
-#[test]
-fn env_replay_cli_rejects_bad_input() {
-    let path = std::env::temp_dir().join(format!("env-replay-{}-bad.json", std::process::id()));
-    fs::write(
-        &path,
-        r#"{"qpos": [0,1.25,0,0,0,0], "qvel": [0,0,0,0,0,0], "actions": [[0, 0]]}"#,
-    )
-    .unwrap();
-    let run = |env: &str| {
-        Command::new(env!("CARGO_BIN_EXE_host-trainer"))
-            .args(["env-replay", "--env", env, "--input"])
-            .arg(&path)
-            .output()
-            .unwrap()
-    };
-    let wrong_length = run("Hopper-v4");
-    let unknown = run("Hopper-v5");
-    fs::remove_file(&path).unwrap();
-    assert!(!wrong_length.status.success());
-    assert!(String::from_utf8_lossy(&wrong_length.stderr).contains("expected 3"));
-    assert!(!unknown.status.success());
-    assert!(String::from_utf8_lossy(&unknown.stderr).contains("Walker2d-v4"));
 }

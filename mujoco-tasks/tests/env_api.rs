@@ -1,6 +1,6 @@
 //! The env API beyond bit-exactness: errors, dimensions, reset noise statistics, time limit.
 
-use host_trainer::env::{self, Env, EnvError, EnvOptions};
+use mujoco_tasks::{self as env, Env, EnvError, EnvOptions};
 
 /// What each env must look like.
 struct Spec {

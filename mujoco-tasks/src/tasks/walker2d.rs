@@ -1,31 +1,26 @@
-//! Hopper-v4.
+//! Walker2d-v4.
 
 use mujoco_rs::prelude::MjModel;
 
 use super::Walker;
-use crate::env::mujoco_env::Data;
-use crate::env::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
+use crate::mujoco_env::Data;
+use crate::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
 
-/// Hopper-v4: a one-legged planar hopper (obs 11, action 3).
+/// Walker2d-v4: a two-legged planar walker (obs 17, action 6).
 #[derive(Debug, Clone, Copy)]
-pub struct Hopper(Walker);
+pub struct Walker2d(Walker);
 
-impl Hopper {
-    /// `healthy_state_range`, `healthy_z_range` and `healthy_angle_range` at their v4 defaults.
+impl Walker2d {
+    /// `healthy_z_range` (0.8, 2.0) and `healthy_angle_range` (-1, 1), both strict.
     fn is_healthy(data: &Data) -> bool {
-        let (qpos, qvel) = (data.qpos(), data.qvel());
-        let state_ok = qpos[2..]
-            .iter()
-            .chain(qvel)
-            .all(|&s| -100.0 < s && s < 100.0);
-        let (z, angle) = (qpos[1], qpos[2]);
-        state_ok && 0.7 < z && z < f64::INFINITY && -0.2 < angle && angle < 0.2
+        let (z, angle) = (data.qpos()[1], data.qpos()[2]);
+        0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0
     }
 }
 
-impl Task for Hopper {
-    const NAME: &'static str = "Hopper-v4";
-    const XML: &'static str = include_str!("../../../assets/mujoco/hopper.xml");
+impl Task for Walker2d {
+    const NAME: &'static str = "Walker2d-v4";
+    const XML: &'static str = include_str!("../../assets/mujoco/walker2d.xml");
     const FRAME_SKIP: usize = 4;
 
     fn new(options: &EnvOptions, _model: &MjModel) -> Result<Self, EnvError> {
@@ -37,7 +32,7 @@ impl Task for Hopper {
     }
 
     fn obs_dim(&self) -> usize {
-        11
+        17
     }
 
     fn reset_noise(&self) -> ResetNoise {

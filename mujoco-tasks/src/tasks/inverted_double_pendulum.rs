@@ -3,8 +3,8 @@
 use mujoco_rs::prelude::MjModel;
 
 use super::clip10;
-use crate::env::mujoco_env::Data;
-use crate::env::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
+use crate::mujoco_env::Data;
+use crate::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
 
 /// InvertedDoublePendulum-v4: a cart balancing a two-link pole (obs 11, action 1).
 #[derive(Debug, Clone, Copy)]
@@ -14,7 +14,7 @@ pub struct InvertedDoublePendulum {
 
 impl Task for InvertedDoublePendulum {
     const NAME: &'static str = "InvertedDoublePendulum-v4";
-    const XML: &'static str = include_str!("../../../assets/mujoco/inverted_double_pendulum.xml");
+    const XML: &'static str = include_str!("../../assets/mujoco/inverted_double_pendulum.xml");
     const FRAME_SKIP: usize = 5;
 
     fn new(options: &EnvOptions, _model: &MjModel) -> Result<Self, EnvError> {

@@ -3,9 +3,9 @@
 use mujoco_rs::prelude::{MjModel, MjtObjBase};
 
 use super::healthy_reward;
-use crate::env::mujoco_env::Data;
-use crate::env::numpy::{ctrl_cost, np_sum};
-use crate::env::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
+use crate::mujoco_env::Data;
+use crate::numpy::{ctrl_cost, np_sum};
+use crate::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
 
 /// Ant-v4: a four-legged 3D walker (obs 27, or 111 with contact forces; action 8).
 #[derive(Debug, Clone, Copy)]
@@ -32,7 +32,7 @@ impl Ant {
 
 impl Task for Ant {
     const NAME: &'static str = "Ant-v4";
-    const XML: &'static str = include_str!("../../../assets/mujoco/ant.xml");
+    const XML: &'static str = include_str!("../../assets/mujoco/ant.xml");
     const FRAME_SKIP: usize = 5;
 
     fn new(options: &EnvOptions, model: &MjModel) -> Result<Self, EnvError> {

@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use host_trainer::env::{self, Env};
+use mujoco_tasks::{self as env, Env};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -2,9 +2,9 @@
 
 use mujoco_rs::prelude::MjModel;
 
-use crate::env::mujoco_env::Data;
-use crate::env::numpy::ctrl_cost;
-use crate::env::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
+use crate::mujoco_env::Data;
+use crate::numpy::ctrl_cost;
+use crate::{EnvError, EnvOptions, ResetNoise, StepInput, Task};
 
 /// HalfCheetah-v4: a planar cheetah that never terminates (obs 17, action 6).
 #[derive(Debug, Clone, Copy)]
@@ -14,7 +14,7 @@ pub struct HalfCheetah {
 
 impl Task for HalfCheetah {
     const NAME: &'static str = "HalfCheetah-v4";
-    const XML: &'static str = include_str!("../../../assets/mujoco/half_cheetah.xml");
+    const XML: &'static str = include_str!("../../assets/mujoco/half_cheetah.xml");
     const FRAME_SKIP: usize = 5;
 
     fn new(options: &EnvOptions, _model: &MjModel) -> Result<Self, EnvError> {
