@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use host_trainer::nn::{
-    Adam, Dims, Gemm, GemmKernel, MatRef, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic,
+    Adam, Dims, Gemm, GemmEngine, MatRef, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -282,7 +282,7 @@ struct Case {
     variants: Vec<Variant>,
 }
 
-const SEQ: GemmKernel = GemmKernel::SEQUENTIAL;
+const SEQ: GemmEngine = GemmEngine::SEQUENTIAL;
 
 /// A variant running `f` on its own freshly built TD3 state.
 fn td3(o: usize, a: usize, two_cores: bool, f: impl Fn(&mut Td3) + 'static) -> Box<dyn FnMut()> {
@@ -290,7 +290,7 @@ fn td3(o: usize, a: usize, two_cores: bool, f: impl Fn(&mut Td3) + 'static) -> B
     Box::new(move || f(&mut t))
 }
 
-fn proxy(o: usize, a: usize, split: bool, g: GemmKernel) -> Box<dyn FnMut()> {
+fn proxy(o: usize, a: usize, split: bool, g: GemmEngine) -> Box<dyn FnMut()> {
     let mut p = Proxy::new(o, a, split);
     Box::new(move || p.step(&g))
 }
@@ -302,7 +302,7 @@ const SPLIT: &str = "2 cores: join / half-batches";
 const WIDE: &str = "2 cores: Rayon(2) products";
 
 fn cases(env: &str, o: usize, a: usize) -> Vec<Case> {
-    let w = GemmKernel::rayon(2);
+    let w = GemmEngine::rayon(2);
     let probe = Td3::new(o, a, false);
     let td3_case = |name: &str, flops: u64, f: fn(&mut Td3, &dyn Gemm)| Case {
         name: format!("{env}: {name}"),

@@ -4,9 +4,9 @@
 //! threads, the trainer's `auto` spike products). Each update runs on a replay buffer of random
 //! transitions; times are medians over repeated updates.
 
-use host_trainer::nn::{GemmKernel, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
-use host_trainer::replay::ReplayBuffer;
-use host_trainer::spiking::{SpikeKernel, SpikingActor, SpikingConfig};
+use host_trainer::nn::{GemmEngine, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
+use host_trainer::replay_buffer::ReplayBuffer;
+use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
 use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -99,9 +99,9 @@ fn main() {
         .collect();
     let threads: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(2);
     let kernel = match args.get(1).map(String::as_str) {
-        None | Some("auto") => SpikeKernel::Auto,
-        Some("event") => SpikeKernel::Event,
-        Some("dense") => SpikeKernel::Dense,
+        None | Some("auto") => SpikeProducts::Auto,
+        Some("event") => SpikeProducts::Event,
+        Some("dense") => SpikeProducts::Dense,
         Some(other) => panic!("unknown spike kernel {other:?}: event, dense or auto"),
     };
     rayon::ThreadPoolBuilder::new()
@@ -138,7 +138,7 @@ fn main() {
                     .iter_mut()
                     .for_each(|b| *b += 0.15);
             }
-            a.set_spike_kernel(kernel);
+            a.set_spike_products(kernel);
             a
         };
         // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
@@ -147,7 +147,7 @@ fn main() {
         let critic_f = 2.0 * 3.0 * mlp_flops(&critic_sizes, N) + 2.0 * mlp_flops(&critic_sizes, N);
         let mut s = snn();
         let probe: Vec<f32> = (0..N * obs).map(|_| rng.random_range(-2.0..2.0)).collect();
-        s.forward(&GemmKernel::rayon(threads), &probe);
+        s.forward(&GemmEngine::rayon(threads), &probe);
         println!("{name}: LIF firing per layer {:.2?}", s.firing_rates());
         let snn_fwd = s.forward_flops(N) as f64;
         let snn_step = snn_fwd + s.backward_flops(N) as f64 + 3.0 * mlp_flops(&critic_sizes, N);

@@ -1,9 +1,9 @@
 //! Export of a trained spiking actor to snn-core's model file, with the deployed actor's returns.
 
 use crate::checkpoint::Checkpoint;
-use mujoco_tasks as env;
 use crate::train::{CHECKPOINT, build_spiking, evaluate, mean_std, write_atomic};
 use anyhow::{Context, Result, bail};
+use mujoco_tasks as env;
 use snn_core::{
     AlignedBuf, Counters, EnergyModel, F32Actor, F32Path, FixedActor, FixedPath, Q16, WeightFormat,
     Workspace,

@@ -5,7 +5,7 @@ pub mod config;
 pub mod export;
 pub mod nn;
 pub mod plot;
-pub mod replay;
+pub mod replay_buffer;
 pub mod spiking;
 pub mod td3;
 pub mod train;

@@ -5,8 +5,8 @@
 //! paper as the authors' code runs it: K proxy steps on fresh minibatches, then the critic and
 //! (every d-th call) the actor on the last of those minibatches; only the critics keep Polyak targets.
 
-use crate::nn::{Adam, Gemm, GemmKernel, MlpActor, ParamBuf, TanhScale, TwinCritic};
-use crate::replay::{Batch, ReplayBuffer};
+use crate::nn::{Adam, Gemm, GemmEngine, MlpActor, ParamBuf, TanhScale, TwinCritic};
+use crate::replay_buffer::{Batch, ReplayBuffer};
 use crate::spiking::SpikingActor;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -172,24 +172,24 @@ pub struct StepStats {
 
 /// Matrix kernels for the different product sizes of one step.
 #[derive(Clone, Copy, Debug)]
-pub struct Kernels {
+pub struct GemmPlan {
     /// Large products (spiking actor over T·B rows, proxy): split over the cores.
-    pub wide: GemmKernel,
+    pub wide: GemmEngine,
     /// Products inside `rayon::join` branches and small ones.
-    pub narrow: GemmKernel,
+    pub narrow: GemmEngine,
 }
 
-impl Kernels {
-    /// Kernels for `threads` cores (the twin critics then run one per core).
+impl GemmPlan {
+    /// GemmPlan for `threads` cores (the twin critics then run one per core).
     pub fn for_threads(threads: usize) -> Self {
         let wide = if threads > 1 {
-            GemmKernel::rayon(threads)
+            GemmEngine::rayon(threads)
         } else {
-            GemmKernel::SEQUENTIAL
+            GemmEngine::SEQUENTIAL
         };
-        Kernels {
+        GemmPlan {
             wide,
-            narrow: GemmKernel::SEQUENTIAL,
+            narrow: GemmEngine::SEQUENTIAL,
         }
     }
 }
@@ -216,7 +216,7 @@ pub struct Td3<A: Actor> {
     bounds: TanhScale,
     low: Vec<f32>,
     high: Vec<f32>,
-    kernels: Kernels,
+    kernels: GemmPlan,
     threads: usize,
     batch: Batch,
     next_action: Vec<f32>,
@@ -262,7 +262,7 @@ impl<A: Actor> Td3<A> {
             bounds: TanhScale::from_bounds(low, high).expect("env bounds are valid"),
             low: low.to_vec(),
             high: high.to_vec(),
-            kernels: Kernels::for_threads(threads),
+            kernels: GemmPlan::for_threads(threads),
             threads,
             batch: Batch::new(n, obs_dim, act_dim),
             next_action: vec![0.0; n * act_dim],
@@ -376,7 +376,7 @@ impl<A: Actor> Td3<A> {
     }
 
     /// The kernel for the actor's products: single-threaded when the actor splits batches itself.
-    fn actor_kernel(&self) -> GemmKernel {
+    fn actor_kernel(&self) -> GemmEngine {
         if A::SPLITS_BATCH {
             self.kernels.narrow
         } else {

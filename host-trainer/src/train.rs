@@ -2,13 +2,13 @@
 
 use crate::checkpoint::{Checkpoint, CheckpointError, Meta, RngState};
 use crate::config::{ActorKind, TargetKind, TrainConfig};
-use mujoco_tasks::{self as env, Env};
 use crate::nn::Adam;
 use crate::nn::{MlpActor, TanhScale, TwinCritic};
-use crate::replay::ReplayBuffer;
+use crate::replay_buffer::ReplayBuffer;
 use crate::spiking::{SpikingActor, SpikingConfig, Surrogate};
 use crate::td3::{Actor, Proxy, Target, Td3};
 use anyhow::{Context, Result};
+use mujoco_tasks::{self as env, Env};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -1,6 +1,6 @@
 //! The `gemm`-crate kernel against a naive f64 product, for every transpose combination and scaling.
 
-use host_trainer::nn::{Dims, Gemm, GemmKernel, MatRef, Op};
+use host_trainer::nn::{Dims, Gemm, GemmEngine, MatRef, Op};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -13,7 +13,7 @@ fn at(x: &[f32], op: Op, cols: usize, i: usize, j: usize) -> f64 {
 }
 
 fn check(
-    kernel: &GemmKernel,
+    kernel: &GemmEngine,
     dims: Dims,
     ops: (Op, Op),
     alpha: f32,
@@ -85,7 +85,7 @@ fn kernel_matches_naive_product_for_all_layouts() {
             k: 129,
         },
     ];
-    for kernel in [GemmKernel::SEQUENTIAL, GemmKernel::rayon(2)] {
+    for kernel in [GemmEngine::SEQUENTIAL, GemmEngine::rayon(2)] {
         for &dims in &shapes {
             for &op in &ops {
                 for (alpha, beta) in [(1.0, 0.0), (1.0, 1.0), (-0.5, 2.0)] {
@@ -100,9 +100,9 @@ fn kernel_matches_naive_product_for_all_layouts() {
 fn empty_contraction_scales_c() {
     let mut c = vec![2.0f32; 6];
     let dims = Dims { m: 2, n: 3, k: 0 };
-    GemmKernel::SEQUENTIAL.gemm(dims, MatRef::n(&[]), MatRef::n(&[]), &mut c, 1.0, 0.5);
+    GemmEngine::SEQUENTIAL.gemm(dims, MatRef::n(&[]), MatRef::n(&[]), &mut c, 1.0, 0.5);
     assert_eq!(c, vec![1.0; 6]);
-    GemmKernel::SEQUENTIAL.gemm(dims, MatRef::n(&[]), MatRef::n(&[]), &mut c, 1.0, 0.0);
+    GemmEngine::SEQUENTIAL.gemm(dims, MatRef::n(&[]), MatRef::n(&[]), &mut c, 1.0, 0.0);
     assert_eq!(c, vec![0.0; 6]);
 }
 
@@ -110,7 +110,7 @@ fn empty_contraction_scales_c() {
 #[should_panic(expected = "gemm: B has")]
 fn short_operand_panics_instead_of_reading_out_of_bounds() {
     let mut c = vec![0.0f32; 4];
-    GemmKernel::SEQUENTIAL.gemm(
+    GemmEngine::SEQUENTIAL.gemm(
         Dims { m: 2, n: 2, k: 2 },
         MatRef::n(&[1.0; 4]),
         MatRef::t(&[1.0; 3]),

@@ -12,7 +12,7 @@
 //! further than any perturbation can move them.
 
 use host_trainer::nn::{
-    Adam, GemmKernel, Head, Linear, Mlp, MlpActor, ParamLayout, TanhScale, TwinCritic,
+    Adam, GemmEngine, Head, Linear, Mlp, MlpActor, ParamLayout, TanhScale, TwinCritic,
     mse_backward, mse_loss, relu_backward, relu_forward,
 };
 use rand::{Rng, SeedableRng};
@@ -23,7 +23,7 @@ const RTOL: f64 = 1e-3;
 const ATOL: f64 = 1e-4;
 /// Minimum distance of every ReLU pre-activation from 0 at a checked point.
 const KINK_MARGIN: f64 = 1e-3;
-const G: GemmKernel = GemmKernel::SEQUENTIAL;
+const G: GemmEngine = GemmEngine::SEQUENTIAL;
 
 fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)

@@ -2,13 +2,13 @@
 //! configuration errors.
 
 use host_trainer::nn::{
-    Adam, GemmKernel, Head, Init, Mlp, MlpActor, NnError, PROXY_HIDDEN, ParamBuf, ParamLayout,
+    Adam, GemmEngine, Head, Init, Mlp, MlpActor, NnError, PROXY_HIDDEN, ParamBuf, ParamLayout,
     TD3_HIDDEN, TanhScale, TwinCritic,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-const G: GemmKernel = GemmKernel::SEQUENTIAL;
+const G: GemmEngine = GemmEngine::SEQUENTIAL;
 
 fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
@@ -204,7 +204,7 @@ type Run = (Vec<f32>, Vec<f32>, Vec<f32>);
 
 /// A few TD3-shaped steps: critic loss + Adam, actor step through the critic, Polyak of the target.
 /// `concurrent` runs the critics on two threads, `split` the actor's batch halves.
-fn train(seed: u64, concurrent: bool, split: bool, kernel: GemmKernel) -> Run {
+fn train(seed: u64, concurrent: bool, split: bool, kernel: GemmEngine) -> Run {
     let (obs_dim, act_dim, rows) = (11, 3, 32);
     let mut r = rng(seed);
     let mut actor = MlpActor::new(
@@ -259,7 +259,7 @@ fn training_is_deterministic_and_independent_of_threading() {
     );
     assert_eq!(
         reference,
-        train(3, false, false, GemmKernel::rayon(2)),
+        train(3, false, false, GemmEngine::rayon(2)),
         "Rayon(2) products must match"
     );
     // A data-parallel actor sums its weight gradients per half: deterministic, equal up to rounding.

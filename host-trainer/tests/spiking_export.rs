@@ -1,7 +1,7 @@
 //! Same actor, two implementations: the trainer's batched spiking actor against snn-core.
 
-use host_trainer::nn::{GemmKernel, TanhScale};
-use host_trainer::spiking::{SpikeKernel, SpikingActor, SpikingConfig};
+use host_trainer::nn::{GemmEngine, TanhScale};
+use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::{
@@ -31,7 +31,7 @@ fn actor(kind: NeuronKind, seed: u64) -> SpikingActor {
     let (dw, _) = a.decoder_ranges();
     a.params.values[dw].iter_mut().for_each(|w| *w *= 3.0);
     // Deployment comparisons need the deployed summation order.
-    a.set_spike_kernel(SpikeKernel::Event);
+    a.set_spike_products(SpikeProducts::Event);
     a
 }
 
@@ -65,7 +65,7 @@ fn exported_actor_runs_identically_in_snn_core_f32() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 5);
         let obs = observations(6);
-        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
+        let actions = a.forward(&GemmEngine::SEQUENTIAL, &obs).to_vec();
         let rates = a.firing_rates();
         assert!(
             rates.iter().all(|&r| r > 0.05 && r < 0.6),
@@ -110,7 +110,7 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 8);
         let obs = observations(9);
-        let actions = a.forward(&GemmKernel::SEQUENTIAL, &obs).to_vec();
+        let actions = a.forward(&GemmEngine::SEQUENTIAL, &obs).to_vec();
         let counts = trainer_counts(&a);
         let bytes = a
             .to_model_spec(&[-1.0; ACT], &[1.0; ACT])
@@ -156,7 +156,7 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
 fn dense_spike_products_agree_with_the_event_order() {
     // The GEMM only reorders sums, so currents differ by rounding and a membrane within an ulp
     // or so of the threshold may flip; nearly every output count and action must still match.
-    let g = GemmKernel::rayon(2);
+    let g = GemmEngine::rayon(2);
     for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
         let mut a = actor(kind, 21);
         let obs = observations(22);
@@ -164,7 +164,7 @@ fn dense_spike_products_agree_with_the_event_order() {
         let event_counts = trainer_counts(&a);
         assert!(!a.uses_gemm(ROWS));
         let event_h = a.trace().h.clone();
-        a.set_spike_kernel(SpikeKernel::Dense);
+        a.set_spike_products(SpikeProducts::Dense);
         let dense = a.forward(&g, &obs).to_vec();
         let dense_counts = trainer_counts(&a);
         let h_diff = event_h

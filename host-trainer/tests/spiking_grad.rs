@@ -7,9 +7,9 @@
 //! trace, must match central differences of it in f64. The same check must fail when the reset
 //! path is detached or the surrogate's sign is flipped.
 
-use host_trainer::nn::{GemmKernel, TanhScale};
+use host_trainer::nn::{GemmEngine, TanhScale};
 use host_trainer::spiking::{
-    ResetGrad, SpikeKernel, SpikingActor, SpikingConfig, Surrogate, Trace,
+    ResetGrad, SpikeProducts, SpikingActor, SpikingConfig, Surrogate, Trace,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -167,11 +167,11 @@ fn soft_forward(
 /// Worst |BPTT − FD| relative to the largest gradient, over every parameter, with the weight
 /// gradients from the event-driven sums.
 fn check(cfg: SpikingConfig) -> f64 {
-    check_with(cfg, SpikeKernel::Event)
+    check_with(cfg, SpikeProducts::Event)
 }
 
 /// [`check`] with the spike products computed by `kernel`.
-fn check_with(cfg: SpikingConfig, kernel: SpikeKernel) -> f64 {
+fn check_with(cfg: SpikingConfig, kernel: SpikeProducts) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(17);
     let low = vec![-1.0f32, -0.5];
     let high = vec![1.0f32, 2.0];
@@ -204,9 +204,9 @@ fn check_with(cfg: SpikingConfig, kernel: SpikeKernel) -> f64 {
     let gw: Vec<f64> = (0..ROWS * ACT)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-    let g = GemmKernel::SEQUENTIAL;
+    let g = GemmEngine::SEQUENTIAL;
     let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-    actor.set_spike_kernel(kernel);
+    actor.set_spike_products(kernel);
     actor.forward(&g, &obs32);
     let p64: Vec<f64> = actor.params.values.iter().map(|&x| x as f64).collect();
     let net = Net {
@@ -276,7 +276,7 @@ fn bptt_matches_finite_differences_for_every_neuron_kind() {
         ("DN, paper's θu sign", dn_paper),
     ];
     for (name, cfg) in cases {
-        for kernel in [SpikeKernel::Event, SpikeKernel::Dense] {
+        for kernel in [SpikeProducts::Event, SpikeProducts::Dense] {
             let err = check_with(cfg.clone(), kernel);
             println!("{name}, {kernel:?} products: worst relative error {err:.2e}");
             // f32 backward against f64 differences: ~1e-7 relative rounding per operation over a

@@ -13,12 +13,12 @@
 
 mod mujoco_env;
 mod numpy;
-mod replay;
 mod tasks;
+mod trajectory;
 
 pub use mujoco_env::{MujocoEnv, ResetNoise, StepInput, Task};
-pub use replay::{ReplayInput, replay};
 pub use tasks::{Ant, HalfCheetah, Hopper, InvertedDoublePendulum, Walker2d};
+pub use trajectory::{ReplayInput, replay};
 
 use serde::Deserialize;
 

@@ -62,12 +62,12 @@ pub enum Parallelism {
 
 /// [`Gemm`] backed by the `gemm` crate, which picks AVX2/FMA kernels at run time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct GemmKernel {
+pub struct GemmEngine {
     /// Threads used per product.
     pub parallelism: Parallelism,
 }
 
-impl GemmKernel {
+impl GemmEngine {
     /// A kernel that runs every product on the calling thread.
     pub const SEQUENTIAL: Self = Self {
         parallelism: Parallelism::Sequential,
@@ -81,7 +81,7 @@ impl GemmKernel {
     }
 }
 
-impl Gemm for GemmKernel {
+impl Gemm for GemmEngine {
     fn gemm(&self, dims: Dims, a: MatRef<'_>, b: MatRef<'_>, c: &mut [f32], alpha: f32, beta: f32) {
         let Dims { m, n, k } = dims;
         assert!(

@@ -5,6 +5,8 @@
 //!   Polyak averaging and copy.
 //! - [`layers`]: [`Linear`], ReLU, [`TanhScale`], MSE.
 //! - [`mlp`]: [`Mlp`] and the MLP actors (TD3's ANN actor, PT's proxy); [`critic`]: [`TwinCritic`].
+//! - [`spike_products`]: products with binary spike matrices in the deployed event order (AVX2/AVX-512);
+//!   [`parallel`]: splitting rows or neurons over two cores without changing a result.
 //!
 //! All batches are row-major `rows x features` contiguous buffers; workspaces are allocated once for a
 //! maximum batch, so training steps do not allocate.
@@ -13,10 +15,12 @@ pub mod critic;
 pub mod gemm;
 pub mod layers;
 pub mod mlp;
+pub mod parallel;
 pub mod params;
+pub mod spike_products;
 
 pub use critic::TwinCritic;
-pub use gemm::{Dims, Gemm, GemmKernel, MatRef, Op, Parallelism};
+pub use gemm::{Dims, Gemm, GemmEngine, MatRef, Op, Parallelism};
 pub use layers::{
     Linear, TanhScale, mse_backward, mse_loss, relu_backward, relu_forward, squared_error_backward,
     squared_error_loss,
