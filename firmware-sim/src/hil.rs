@@ -52,6 +52,30 @@ pub enum HilError {
     /// A run parameter is invalid or the model does not fit the task.
     #[error("{0}")]
     Config(String),
+    /// The task asked for is not the one the model records it was trained on.
+    #[error(
+        "{} was trained on {recorded}, not {requested} (allow_env_mismatch, \
+         --allow-env-mismatch on the command line, runs it anyway)",
+        model.display()
+    )]
+    EnvMismatch {
+        /// The model file.
+        model: PathBuf,
+        /// The task asked for.
+        requested: String,
+        /// The task in the model's provenance record.
+        recorded: String,
+    },
+    /// No task was asked for and the model records none.
+    #[error(
+        "{} records no task (a version-1 file, or written without provenance): name it \
+         (--env on the command line)",
+        model.display()
+    )]
+    NoEnv {
+        /// The model file.
+        model: PathBuf,
+    },
     /// The controller answered a sensor frame with something else than an actuator frame.
     #[error("protocol: {0}")]
     Protocol(&'static str),

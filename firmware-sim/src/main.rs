@@ -3,11 +3,12 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::bench::{self, HIDDEN};
 use firmware_sim::faults::FaultConfig;
-use firmware_sim::footprint::footprint;
 use firmware_sim::qemu::QemuConfig;
-use firmware_sim::report::{self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, RunOptions};
-use snn_core::WeightFormat;
-use std::path::{Path, PathBuf};
+use firmware_sim::report::{
+    self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, FootprintReport, RunOptions,
+};
+use hil_link::Quant;
+use std::path::PathBuf;
 
 #[derive(Parser)]
 #[command(about = "Hardware-in-the-loop simulation of the exported spiking actor")]
@@ -47,8 +48,8 @@ enum Cmd {
         #[arg(long, value_enum)]
         shape: ShapeArg,
         /// Weight format.
-        #[arg(long, value_enum, default_value_t = WeightsArg::I16)]
-        weights: WeightsArg,
+        #[arg(long, value_enum, default_value_t = Quant::I16)]
+        weights: Quant,
         /// Seed (the bench's default is 7).
         #[arg(long, default_value_t = 7)]
         seed: u64,
@@ -63,9 +64,13 @@ struct RunArgs {
     /// The exported model (i16 or i8 weights).
     #[arg(long)]
     model: PathBuf,
-    /// Gymnasium task id.
-    #[arg(long, default_value = "InvertedDoublePendulum-v4")]
-    env: String,
+    /// Gymnasium task id (default: the task the model records; required for models that record
+    /// none, e.g. format version 1).
+    #[arg(long)]
+    env: Option<String>,
+    /// Run on --env even if the model records that it was trained on another task.
+    #[arg(long)]
+    allow_env_mismatch: bool,
     /// Controller backend.
     #[arg(long, value_enum, default_value_t = BackendArg::Host)]
     backend: BackendArg,
@@ -114,27 +119,6 @@ enum ShapeArg {
     Ant,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum WeightsArg {
-    I16,
-    I8,
-}
-
-fn print_footprint(elf: &Path) -> Result<()> {
-    let f = footprint(elf)?;
-    println!(
-        "Firmware {}: .text {} B, .rodata {} B, .data {} B, .bss {} B (flash {} B, static RAM {} B)",
-        elf.display(),
-        f.text,
-        f.rodata,
-        f.data,
-        f.bss,
-        f.flash(),
-        f.ram()
-    );
-    Ok(())
-}
-
 fn run(args: RunArgs) -> Result<()> {
     let backend = match args.backend {
         BackendArg::Host => Backend::Host,
@@ -152,9 +136,24 @@ fn run(args: RunArgs) -> Result<()> {
             drop_rate: args.drop_rate,
             corrupt_rate: args.corrupt_rate,
         },
-        ..RunOptions::new(&args.model, &args.env, backend)
+        env: args.env,
+        allow_env_mismatch: args.allow_env_mismatch,
+        ..RunOptions::new(&args.model, backend)
     };
-    let r = report::run(&opts)?;
+    // Episodes can take minutes under QEMU: one line per finished episode, on stderr so that
+    // stdout keeps only the report.
+    let episodes = opts.episodes;
+    let r = report::run_with_progress(&opts, |e, row| {
+        eprintln!(
+            "episode {}/{episodes} (seed {}): HIL return {:.1} in {} steps, float return {:.1} in {} steps",
+            e + 1,
+            row.seed,
+            row.hil_return,
+            row.hil_steps,
+            row.float_return,
+            row.float_steps
+        );
+    })?;
     let bits = |b: Option<u8>| b.map_or("unquantised".to_owned(), |b| format!("{b} bit"));
     let s = &r.settings;
     println!(
@@ -170,6 +169,13 @@ fn run(args: RunArgs) -> Result<()> {
         s.faults.drop_rate,
         s.faults.corrupt_rate
     );
+    match &r.provenance {
+        Some(p) => println!(
+            "trained: {} on {}, run {}, {} steps, seed {}, eval return {:.1} ({})",
+            p.method, p.env, p.run, p.steps, p.seed, p.eval_return, p.trainer_version
+        ),
+        None => println!("trained: no provenance recorded in the model"),
+    }
     println!("| seed | HIL return | steps | float return | steps | dropped | rejected |");
     println!("|---|---|---|---|---|---|---|");
     for e in &r.episodes {
@@ -211,16 +217,7 @@ fn run(args: RunArgs) -> Result<()> {
         r.link.frames_rejected
     );
     match &r.footprint {
-        Some(f) => println!(
-            "firmware {}: .text {} B, .rodata {} B, .data {} B, .bss {} B (flash {} B, static RAM {} B)",
-            f.elf.display(),
-            f.text,
-            f.rodata,
-            f.data,
-            f.bss,
-            f.flash,
-            f.ram
-        ),
+        Some(f) => println!("{f}"),
         None => println!("firmware footprint: no ELF built (run ./scripts/setup.sh)"),
     }
     if let Some(path) = &args.json {
@@ -263,18 +260,21 @@ fn main() -> Result<()> {
                 );
             }
             println!();
-            print_footprint(&config.elf)?;
+            println!("{}", FootprintReport::read(config.elf)?);
         }
         Cmd::Footprint { elf, stack } => {
             let config = match elf {
                 Some(e) => QemuConfig::for_elf(e)?,
                 None => QemuConfig::locate()?,
             };
-            print_footprint(&config.elf)?;
+            let f = FootprintReport::read(config.elf.clone())?;
+            println!("{f}");
             if stack {
                 let peak = firmware_sim::footprint::peak_stack(&config)?;
-                let ram = footprint(&config.elf)?.ram() + peak;
-                println!("peak stack {peak} B (painted, every request kind), RAM {ram} B");
+                println!(
+                    "peak stack {peak} B (painted, every request kind), RAM {} B",
+                    f.ram + peak
+                );
             }
         }
         Cmd::RandomModel {
@@ -287,11 +287,7 @@ fn main() -> Result<()> {
                 ShapeArg::Hopper => bench::HOPPER,
                 ShapeArg::Ant => bench::ANT,
             };
-            let format = match weights {
-                WeightsArg::I16 => WeightFormat::I16,
-                WeightsArg::I8 => WeightFormat::I8,
-            };
-            let bytes = bench::random_spec(seed, shape).to_bytes(format)?;
+            let bytes = bench::random_spec(seed, shape).to_bytes(weights.into())?;
             std::fs::write(&out, &bytes)?;
             println!("{}: {} bytes", out.display(), bytes.len());
         }

@@ -6,23 +6,22 @@
 
 use crate::controller::Controller;
 use crate::faults::FaultConfig;
-use crate::footprint::footprint;
+use crate::footprint::{FootprintError, footprint};
 use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
 use crate::host::HostMcu;
 use crate::plant::{Adc, Pwm, default_obs_range};
 use crate::qemu::{QemuConfig, QemuMcu};
+use hil_link::F32Workspace;
 use mujoco_tasks::{self as env, Env};
 use serde::Serialize;
-use snn_core::{AlignedBuf, Counters, EnergyModel, F32Actor, F32Path, Model, Workspace};
+use snn_core::{AlignedBuf, Counters, EnergyModel, F32Actor, Model, Provenance};
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// Default ADC resolution: a typical microcontroller's 12-bit converter.
 pub const DEFAULT_OBS_BITS: u8 = 12;
 /// Default PWM resolution: a 16-bit timer run at a 12-bit period.
 pub const DEFAULT_ACT_BITS: u8 = 12;
-/// Neuron-state words and width of the float actor's workspace (any 256-256 task actor fits).
-const STATE: usize = 16_384;
-const WIDTH: usize = 4_096;
 
 /// Which controller runs the actor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -38,8 +37,10 @@ pub enum Backend {
 pub struct RunOptions {
     /// The model file.
     pub model: PathBuf,
-    /// Gymnasium task id.
-    pub env: String,
+    /// Gymnasium task id (`None`: the one the model's provenance records).
+    pub env: Option<String>,
+    /// Run on `env` even if the model records another task.
+    pub allow_env_mismatch: bool,
     /// Controller backend.
     pub backend: Backend,
     /// Episodes.
@@ -62,11 +63,12 @@ pub struct RunOptions {
 }
 
 impl RunOptions {
-    /// Default quantisation and no faults for `model` on `env`.
-    pub fn new(model: impl Into<PathBuf>, env: &str, backend: Backend) -> Self {
+    /// Default quantisation and no faults for `model` on the task it records.
+    pub fn new(model: impl Into<PathBuf>, backend: Backend) -> Self {
         RunOptions {
             model: model.into(),
-            env: env.to_owned(),
+            env: None,
+            allow_env_mismatch: false,
             backend,
             episodes: 1,
             seed: 0,
@@ -167,12 +169,80 @@ pub struct FootprintReport {
     pub ram: u64,
 }
 
+impl FootprintReport {
+    /// Reads the section sizes of `elf`.
+    pub fn read(elf: PathBuf) -> Result<Self, FootprintError> {
+        let f = footprint(&elf)?;
+        Ok(FootprintReport {
+            elf,
+            text: f.text,
+            rodata: f.rodata,
+            data: f.data,
+            bss: f.bss,
+            flash: f.flash(),
+            ram: f.ram(),
+        })
+    }
+}
+
+/// The one-line summary `firmware-sim` prints.
+impl fmt::Display for FootprintReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "Firmware {}: .text {} B, .rodata {} B, .data {} B, .bss {} B (flash {} B, static RAM {} B)",
+            self.elf.display(),
+            self.text,
+            self.rodata,
+            self.data,
+            self.bss,
+            self.flash,
+            self.ram
+        )
+    }
+}
+
+/// The provenance record of the model file (see `snn_core::Provenance`), owned.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ProvenanceReport {
+    /// Task the actor was trained on.
+    pub env: String,
+    /// Training method.
+    pub method: String,
+    /// Training run.
+    pub run: String,
+    /// The trainer that exported it.
+    pub trainer_version: String,
+    /// Environment steps of training.
+    pub steps: u64,
+    /// Training seed.
+    pub seed: u64,
+    /// Mean evaluation return at export.
+    pub eval_return: f32,
+}
+
+impl From<Provenance<'_>> for ProvenanceReport {
+    fn from(p: Provenance<'_>) -> Self {
+        ProvenanceReport {
+            env: p.env.to_owned(),
+            method: p.method.to_owned(),
+            run: p.run.to_owned(),
+            trainer_version: p.trainer_version.to_owned(),
+            steps: p.steps,
+            seed: p.seed,
+            eval_return: p.eval_return,
+        }
+    }
+}
+
 /// Everything `firmware-sim run` reports.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunReport {
     /// The model file.
     pub model: PathBuf,
-    /// Gymnasium task id.
+    /// Where the model came from (null if the file records nothing).
+    pub provenance: Option<ProvenanceReport>,
+    /// Gymnasium task id the run used.
     pub env: String,
     /// Controller backend.
     pub backend: Backend,
@@ -205,18 +275,44 @@ fn read_model(path: &Path) -> Result<AlignedBuf, HilError> {
         source,
     })?;
     let buf = AlignedBuf::new(&bytes);
-    buf.model().map_err(|source| HilError::Model {
-        path: path.to_owned(),
-        source,
-    })?;
+    parse(&buf, path)?;
     Ok(buf)
 }
 
-/// The ADC full scales of `opts` for `obs_dim` channels: the task default, one value for all, or
+fn parse<'b>(buf: &'b AlignedBuf, path: &Path) -> Result<Model<'b>, HilError> {
+    buf.model().map_err(|source| HilError::Model {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// The task a run of `model` uses: `requested` if given (refused if the model records another
+/// one, unless `allow_mismatch`), else the task the model records.
+pub fn resolve_env(
+    model: &Path,
+    requested: Option<&str>,
+    recorded: Option<&str>,
+    allow_mismatch: bool,
+) -> Result<String, HilError> {
+    match (requested, recorded) {
+        (Some(r), Some(m)) if r != m && !allow_mismatch => Err(HilError::EnvMismatch {
+            model: model.to_owned(),
+            requested: r.to_owned(),
+            recorded: m.to_owned(),
+        }),
+        (Some(r), _) | (None, Some(r)) => Ok(r.to_owned()),
+        (None, None) => Err(HilError::NoEnv {
+            model: model.to_owned(),
+        }),
+    }
+}
+
+/// The ADC full scales of `opts` for `env`'s channels: the task default, one value for all, or
 /// one per channel.
-fn obs_range(opts: &RunOptions, obs_dim: usize) -> Result<Vec<f64>, HilError> {
+fn obs_range(opts: &RunOptions, env: &dyn Env) -> Result<Vec<f64>, HilError> {
+    let obs_dim = env.obs_dim();
     match &opts.obs_range {
-        None => Ok(default_obs_range(&opts.env, obs_dim)),
+        None => Ok(default_obs_range(env.name(), obs_dim)),
         Some(r) if r.len() == 1 => Ok(vec![r[0]; obs_dim]),
         Some(r) if r.len() == obs_dim => Ok(r.clone()),
         Some(r) => Err(HilError::Config(format!(
@@ -242,13 +338,16 @@ fn check_dims(model: &Model<'_>, env: &dyn Env) -> Result<(), HilError> {
 }
 
 /// The float actor's (return, length) from `env.reset(Some(seed))`, unquantised, no faults.
+///
+/// It runs in a workspace of a controller's capacities, so a model no controller could run is
+/// refused here too rather than evaluated as if it were deployable.
 pub fn float_episode(
     model: &Model<'_>,
     env: &mut dyn Env,
     seed: u64,
 ) -> Result<(f64, usize), HilError> {
     let actor = F32Actor::new(model)?;
-    let mut ws = Box::new(Workspace::<F32Path, STATE, WIDTH>::new());
+    let mut ws = Box::new(F32Workspace::new());
     let mut counters = Counters::default();
     let mut act = vec![0f32; env.action_dim()];
     let mut obs: Vec<f32> = env.reset(Some(seed)).iter().map(|&x| x as f32).collect();
@@ -268,12 +367,9 @@ pub fn float_episode(
 /// Builds the HIL loop of `opts` on its backend, with the model loaded on the controller.
 pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>), HilError> {
     let buf = read_model(&opts.model)?;
-    let model = buf.model().map_err(|source| HilError::Model {
-        path: opts.model.clone(),
-        source,
-    })?;
+    let model = parse(&buf, &opts.model)?;
     check_dims(&model, env)?;
-    let range = obs_range(opts, env.obs_dim())?;
+    let range = obs_range(opts, env)?;
     let config = HilConfig {
         adc: Adc::new(opts.obs_bits, &range)?,
         pwm: Pwm::new(opts.act_bits, env.action_low(), env.action_high())?,
@@ -304,20 +400,32 @@ pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>),
 
 /// Runs the HIL loop and the float actor on the same seeds and gathers the report.
 pub fn run(opts: &RunOptions) -> Result<RunReport, HilError> {
-    let mut env = env::make(&opts.env)?;
-    let (mut hil, elf) = build(opts, &*env)?;
+    run_with_progress(opts, |_, _| {})
+}
+
+/// [`run`], calling `progress(e, row)` as soon as episode `e` (0-based) has finished.
+pub fn run_with_progress(
+    opts: &RunOptions,
+    mut progress: impl FnMut(usize, &EpisodeRow),
+) -> Result<RunReport, HilError> {
     let buf = read_model(&opts.model)?;
-    let model = buf.model().map_err(|source| HilError::Model {
-        path: opts.model.clone(),
-        source,
-    })?;
+    let model = parse(&buf, &opts.model)?;
+    let provenance = model.provenance();
+    let env_name = resolve_env(
+        &opts.model,
+        opts.env.as_deref(),
+        provenance.map(|p| p.env),
+        opts.allow_env_mismatch,
+    )?;
+    let mut env = env::make(&env_name)?;
+    let (mut hil, elf) = build(opts, &*env)?;
     let mut rows = Vec::new();
     let mut total = Episode::default();
     for e in 0..opts.episodes {
         let seed = opts.seed.wrapping_add(e as u64);
         let ep = hil.episode(&mut *env, seed, false)?;
         let (float_return, float_steps) = float_episode(&model, &mut *env, seed)?;
-        rows.push(EpisodeRow {
+        let row = EpisodeRow {
             seed,
             hil_return: ep.ret,
             hil_steps: ep.steps,
@@ -325,7 +433,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, HilError> {
             float_steps,
             dropped: ep.dropped,
             rejected: ep.rejected,
-        });
+        };
+        progress(e, &row);
+        rows.push(row);
         total.steps += ep.steps;
         total.inferences += ep.inferences;
         total.dropped += ep.dropped;
@@ -362,28 +472,15 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, HilError> {
         ann_nj: energy.ann_nj,
     };
     let steps = total.steps.max(1) as f64;
-    let footprint = match elf {
-        Some(elf) => {
-            let f = footprint(&elf)?;
-            Some(FootprintReport {
-                elf,
-                text: f.text,
-                rodata: f.rodata,
-                data: f.data,
-                bss: f.bss,
-                flash: f.flash(),
-                ram: f.ram(),
-            })
-        }
-        None => None,
-    };
+    let footprint = elf.map(FootprintReport::read).transpose()?;
     let mean =
         |f: fn(&EpisodeRow) -> f64| rows.iter().map(f).sum::<f64>() / rows.len().max(1) as f64;
     let (hil_mean, float_mean) = (mean(|r| r.hil_return), mean(|r| r.float_return));
-    let range = obs_range(opts, env.obs_dim())?;
+    let range = obs_range(opts, &*env)?;
     Ok(RunReport {
         model: opts.model.clone(),
-        env: opts.env.clone(),
+        provenance: provenance.map(ProvenanceReport::from),
+        env: env_name,
         backend: opts.backend,
         seed: opts.seed,
         seeding: "episode e: env.reset(Some(seed + e)) for the HIL loop and the float actor; \

@@ -84,8 +84,21 @@ fn ints<T: ToString>(xs: &[T]) -> String {
     xs.iter().map(T::to_string).collect::<Vec<_>>().join(", ")
 }
 
+/// The helper that turns bytes of the embedded file back into a `&str`, at compile time.
+const TEXT_FN: &str = "
+/// `len` bytes at `offset` of the embedded file as text (build.rs took them from a string the
+/// loader had checked, so this never fails; it is evaluated at compile time).
+const fn text(offset: usize, len: usize) -> &'static str {
+    match core::str::from_utf8(blob::<u8>(offset, len)) {
+        Ok(s) => s,
+        Err(_) => panic!(\"an embedded provenance string is not UTF-8\"),
+    }
+}
+";
+
 /// Rust source of a `static MODEL` equal to `m`, which `Model::from_bytes` parsed from `file`:
-/// every array becomes a slice of the embedded file at the offset where the loader found it.
+/// every array and provenance string becomes a slice of the embedded file at the offset where
+/// the loader found it.
 fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
     use snn_core::model::Weights;
     let blob = |ptr: *const u8, len: usize| {
@@ -155,6 +168,30 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
         })
         .collect::<Vec<_>>()
         .join(",\n        ");
+    // The strings stay in the embedded file, like the arrays.
+    let text = |s: &str| {
+        let offset = s.as_ptr() as usize - file.as_ptr() as usize;
+        assert!(offset + s.len() <= file.len(), "a string outside the file");
+        format!("text({offset}, {})", s.len())
+    };
+    // Only a model with a provenance record uses `text`, so only then is it written out.
+    let (provenance, text_fn) = match m.provenance() {
+        Some(p) => (
+            format!(
+                "Some(snn_core::Provenance {{ env: {}, method: {}, run: {}, trainer_version: {}, \
+             steps: {}, seed: {}, eval_return: {} }})",
+                text(p.env),
+                text(p.method),
+                text(p.run),
+                text(p.trainer_version),
+                p.steps,
+                p.seed,
+                f(p.eval_return)
+            ),
+            TEXT_FN,
+        ),
+        None => ("None".into(), ""),
+    };
     let fixed = match &m.fixed {
         Some(p) => format!(
             "Some(snn_core::model::FixedParams {{ enc_mu: {}, enc_inv_sigma: {}, dec_w: {}, \
@@ -167,11 +204,11 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
         None => "None".into(),
     };
     format!(
-        "use snn_core::model::Weights;\n\n\
+        "use snn_core::model::Weights;\n{text_fn}\n\
          /// The embedded model as `Model::from_bytes` returned it to build.rs.\n\
          pub static MODEL: snn_core::Model<'static> = snn_core::Model {{\n    header: {header},\n    \
          enc_mu: {},\n    enc_sigma: {},\n    layers: heapless::Vec::from_array([\n        {layers}\n    ]),\n    \
-         dec_w: {},\n    dec_b: {},\n    fixed: {fixed},\n}};\n",
+         dec_w: {},\n    dec_b: {},\n    fixed: {fixed},\n    provenance: {provenance},\n}};\n",
         slice(m.enc_mu),
         slice(m.enc_sigma),
         slice(m.dec_w),

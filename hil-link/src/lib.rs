@@ -8,13 +8,20 @@
 //! messages; [`adc`] holds the integer ADC mapping both sides share.
 #![no_std]
 
+// clap's derived code (feature `clap`, hosts only) names `std` paths.
+#[cfg(feature = "clap")]
+extern crate std;
+
 pub mod adc;
 pub mod deploy;
 pub mod frame;
 pub mod msg;
 pub mod wire;
 
-pub use deploy::{ControllerWorkspace, WORKSPACE_STATE, WORKSPACE_WIDTH, load_model, model_crc};
+pub use deploy::{
+    ActorShape, ControllerWorkspace, F32Workspace, LimitError, Quant, WORKSPACE_STATE,
+    WORKSPACE_WIDTH, check_shape, load_model, model_crc,
+};
 pub use frame::{
     FrameError, FrameReader, MAX_FRAME, MAX_RAW, Scanned, decode, encode, frame_capacity,
     frame_raw, unframe,

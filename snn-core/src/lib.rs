@@ -6,7 +6,8 @@
 //! definition of the dynamics ([`neuron`]): an f32 reference and an integer Q15.16 path with
 //! i16/i8 weights that firmware runs. Models are read in place from a versioned file ([`model`]).
 //!
-//! - [`Model::from_bytes`]: validate and borrow a model file.
+//! - [`Model::from_bytes`]: validate and borrow a model file (format versions 1 and 2; version
+//!   2 may record where the model came from, [`Model::provenance`]).
 //! - [`F32Actor`] / [`FixedActor`] with a caller-owned [`Workspace`]: one call per inference.
 //! - [`Counters`] and [`EnergyModel`]: spikes, synaptic operations and the energy estimate.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -32,11 +33,11 @@ pub mod write;
 
 pub use crc::crc32;
 pub use energy::{Energy, EnergyModel};
-pub use model::{Aligned, Model, ModelError, WeightFormat};
+pub use model::{Aligned, Model, ModelError, Provenance, WeightFormat};
 pub use network::{
     Actor, Counters, F32Actor, F32Path, FixedActor, FixedPath, InferError, Kernel, Workspace,
 };
 pub use neuron::{Dynamics, NeuronKind, NeuronParams};
 pub use scalar::{Q16, Scalar};
 #[cfg(feature = "std")]
-pub use write::{AlignedBuf, LayerSpec, ModelSpec, random_spec};
+pub use write::{AlignedBuf, LayerSpec, ModelSpec, random_spec, random_spec_pop};

@@ -11,8 +11,10 @@ use serde::{Deserialize, Serialize};
 
 /// First four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"SNNM";
-/// The format version this build reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this build writes (and the newest it reads).
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this build reads: version 1, which has no provenance record.
+pub const OLDEST_FORMAT_VERSION: u16 = 1;
 /// Length of the fixed preamble (magic, version, reserved, header length, CRC-32).
 pub const PREAMBLE_LEN: usize = 16;
 /// Every blob starts at a multiple of this many bytes from the start of the file.
@@ -31,6 +33,8 @@ pub const MAX_POP: u8 = 64;
 pub const MAX_TIMESTEPS: u8 = 255;
 /// Largest power-of-two weight shift accepted for quantised layers.
 pub const MAX_SHIFT: u8 = 24;
+/// Longest string of a provenance record, in bytes (UTF-8).
+pub const MAX_PROVENANCE_STR: usize = 255;
 
 /// How the spiking layers' weights are stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -149,6 +153,65 @@ impl Header {
     }
 }
 
+/// State words a workspace needs for a network of this shape: the encoder's potentials and
+/// stimulations, then `kind.state_words()` per neuron of the spiking layers (hidden layers and the
+/// output population), as [`crate::network`] lays them out.
+///
+/// A function of the shape alone, so deployment limits can be checked before a model exists;
+/// [`Model::state_words`] is this of a loaded model. Saturates instead of overflowing.
+pub const fn state_words(
+    kind: NeuronKind,
+    encoder_neurons: usize,
+    spiking_neurons: usize,
+) -> usize {
+    encoder_neurons
+        .saturating_mul(2)
+        .saturating_add(kind.state_words().saturating_mul(spiking_neurons))
+}
+
+/// Where a model came from: the training run that exported it (format version 2).
+///
+/// Strings are borrowed from the model file; the loader checks that each is UTF-8 of at most
+/// [`MAX_PROVENANCE_STR`] bytes without control characters, and that `eval_return` is finite.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Provenance<'a> {
+    /// Gymnasium task id the actor was trained on, e.g. `InvertedDoublePendulum-v4`.
+    pub env: &'a str,
+    /// Training method, e.g. `pt-lif`.
+    pub method: &'a str,
+    /// Name of the run (its folder).
+    pub run: &'a str,
+    /// The trainer that wrote the file, e.g. `host-trainer 0.1.0 (git abc1234)`.
+    pub trainer_version: &'a str,
+    /// Environment steps of training.
+    pub steps: u64,
+    /// Training seed.
+    pub seed: u64,
+    /// Mean evaluation return at export.
+    pub eval_return: f32,
+}
+
+impl Provenance<'_> {
+    /// The loader's checks of the record's values (the writer runs the loader too).
+    fn check(&self) -> Result<(), ModelError> {
+        for s in [self.env, self.method, self.run, self.trainer_version] {
+            if s.len() > MAX_PROVENANCE_STR {
+                return Err(ModelError::InconsistentSizes(
+                    "provenance string longer than MAX_PROVENANCE_STR bytes",
+                ));
+            }
+            // Names end up in terminals and logs; control characters there can rewrite them.
+            if s.chars().any(char::is_control) {
+                return Err(ModelError::ParamOutOfRange("provenance strings"));
+            }
+        }
+        if !self.eval_return.is_finite() {
+            return Err(ModelError::NonFinite("eval_return"));
+        }
+        Ok(())
+    }
+}
+
 const MAX_BLOBS: usize = 4 + 2 * MAX_LAYERS + 4 + MAX_LAYERS + 2;
 
 #[derive(Default)]
@@ -176,11 +239,14 @@ pub enum ModelError {
     #[error("not a model file: bad magic")]
     BadMagic,
     /// A format version this build does not read.
-    #[error("unsupported model format version {found} (this build reads version {supported})")]
+    #[error(
+        "unsupported model format version {found} (this build reads versions {oldest} to {supported})",
+        oldest = OLDEST_FORMAT_VERSION
+    )]
     UnsupportedVersion {
         /// Version in the file.
         found: u16,
-        /// Version this build reads.
+        /// Newest version this build reads.
         supported: u16,
     },
     /// The reserved preamble field is not zero.
@@ -288,6 +354,8 @@ pub struct Model<'a> {
     pub dec_b: &'a [f32],
     /// Present iff the weights are quantised.
     pub fixed: Option<FixedParams<'a>>,
+    /// Where the model came from; `None` for version-1 files and files written without it.
+    pub provenance: Option<Provenance<'a>>,
 }
 
 fn read_u16(b: &[u8], at: usize) -> u16 {
@@ -324,7 +392,7 @@ impl<'a> Model<'a> {
             return Err(ModelError::BadMagic);
         }
         let version = read_u16(bytes, 4);
-        if version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(ModelError::UnsupportedVersion {
                 found: version,
                 supported: FORMAT_VERSION,
@@ -347,6 +415,14 @@ impl<'a> Model<'a> {
         }
         let (header, rest) = postcard::take_from_bytes::<Header>(&bytes[PREAMBLE_LEN..header_end])
             .map_err(|_| ModelError::HeaderDecode)?;
+        // Version 2 appends the optional provenance record to the header; postcard checks its
+        // strings are UTF-8 and borrows them from `bytes`.
+        let (provenance, rest) = if version >= 2 {
+            postcard::take_from_bytes::<Option<Provenance<'a>>>(rest)
+                .map_err(|_| ModelError::HeaderDecode)?
+        } else {
+            (None, rest)
+        };
         if !rest.is_empty() {
             return Err(ModelError::HeaderDecode);
         }
@@ -436,6 +512,7 @@ impl<'a> Model<'a> {
             dec_w,
             dec_b,
             fixed,
+            provenance,
         };
         model.check_values()?;
         Ok(model)
@@ -503,7 +580,15 @@ impl<'a> Model<'a> {
         {
             return Err(ModelError::ParamOutOfRange("encoder inverse widths"));
         }
+        if let Some(p) = &self.provenance {
+            p.check()?;
+        }
         Ok(())
+    }
+
+    /// Where the model came from; `None` for version-1 files and files written without it.
+    pub fn provenance(&self) -> Option<Provenance<'a>> {
+        self.provenance
     }
 
     /// Number of encoder neurons.
@@ -521,8 +606,11 @@ impl<'a> Model<'a> {
 
     /// State words a workspace needs: encoder potentials and stimulations plus neuron state.
     pub fn state_words(&self) -> usize {
-        let per = self.header.neuron.kind.state_words();
-        2 * self.encoder_neurons() + per * self.layers.iter().map(|l| l.outputs).sum::<usize>()
+        state_words(
+            self.header.neuron.kind,
+            self.encoder_neurons(),
+            self.layers.iter().map(|l| l.outputs).sum(),
+        )
     }
 
     /// Synapses of the spiking layers (the weights a dense pass reads once per timestep).

@@ -3,7 +3,7 @@
 use crate::crc::crc32;
 use crate::model::{
     BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError, PREAMBLE_LEN,
-    WeightFormat, Weights, align_up,
+    Provenance, WeightFormat, Weights, align_up,
 };
 use crate::neuron::NeuronParams;
 use crate::scalar::{Q16_FRAC, f32_to_fixed_bits};
@@ -94,8 +94,26 @@ impl ModelSpec {
             .collect()
     }
 
-    /// Serialises the model with the given weight storage; the result is checked by the loader.
+    /// Serialises the model with the given weight storage as a version-2 file without a
+    /// provenance record ([`Model::provenance`] reads `None`); the result is checked by the loader.
     pub fn to_bytes(&self, format: WeightFormat) -> Result<Vec<u8>, ModelError> {
+        self.write(format, None)
+    }
+
+    /// Serialises the model like [`ModelSpec::to_bytes`], recording where it came from.
+    pub fn to_bytes_with_provenance(
+        &self,
+        format: WeightFormat,
+        provenance: &Provenance<'_>,
+    ) -> Result<Vec<u8>, ModelError> {
+        self.write(format, Some(provenance))
+    }
+
+    fn write(
+        &self,
+        format: WeightFormat,
+        provenance: Option<&Provenance<'_>>,
+    ) -> Result<Vec<u8>, ModelError> {
         use ModelError::InconsistentSizes as Bad;
         if self.layers.is_empty() {
             return Err(Bad("a model needs at least the output layer"));
@@ -140,7 +158,10 @@ impl ModelSpec {
         };
         self.check_spec(&header)?;
 
-        let header_bytes = postcard::to_stdvec(&header).map_err(|_| ModelError::HeaderDecode)?;
+        // The header region of version 2: the header, then the optional provenance record.
+        let header_bytes = postcard::to_stdvec(&header)
+            .and_then(|h| postcard::to_extend(&provenance, h))
+            .map_err(|_| ModelError::HeaderDecode)?;
         let mut out = Vec::with_capacity(
             PREAMBLE_LEN + header_bytes.len() + 4 * self.parameter_count() + 64 * BLOB_ALIGN,
         );
@@ -302,18 +323,36 @@ pub fn random_spec(
     hidden: &[usize],
     gain: f32,
 ) -> ModelSpec {
+    random_spec_pop(seed, kind, obs, act, [10, 10], hidden, gain)
+}
+
+/// [`random_spec`] with `pop` = [encoder, decoder] neurons per dimension instead of 10 each
+/// (the same draws in the same order, so `[10, 10]` gives `random_spec`'s model).
+///
+/// It takes any sizes, zero included (the writer then refuses the model), so tests can hand it
+/// shapes outside the limits.
+pub fn random_spec_pop(
+    seed: u64,
+    kind: crate::NeuronKind,
+    obs: usize,
+    act: usize,
+    pop: [usize; 2],
+    hidden: &[usize],
+    gain: f32,
+) -> ModelSpec {
     use crate::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let pop = 10;
-    let mut widths = std::vec![obs * pop];
+    let [enc_pop, dec_pop] = pop;
+    let mut widths = std::vec![obs * enc_pop];
     widths.extend_from_slice(hidden);
-    widths.push(act * pop);
+    widths.push(act * dec_pop);
     let layers = widths
         .windows(2)
         .map(|w| {
             let (i, o) = (w[0], w[1]);
-            let bound = gain / libm::sqrtf(i as f32);
+            // An empty input population would make the bound infinite, and the draws panic.
+            let bound = gain / libm::sqrtf(i.max(1) as f32);
             LayerSpec {
                 weights: (0..i * o)
                     .map(|_| rng.random_range(-bound..bound))
@@ -324,23 +363,23 @@ pub fn random_spec(
             }
         })
         .collect();
-    let dec_bound = 1.0 / libm::sqrtf(pop as f32);
+    let dec_bound = 1.0 / libm::sqrtf(dec_pop.max(1) as f32);
     ModelSpec {
         neuron: NeuronParams::reference(kind),
         timesteps: 5,
         obs_dim: obs,
         act_dim: act,
-        enc_pop: pop,
-        dec_pop: pop,
+        enc_pop,
+        dec_pop,
         enc_threshold: REFERENCE_THRESHOLD,
-        enc_mu: (0..obs * pop)
-            .map(|k| reference_mean(k % pop, pop) + rng.random_range(-0.05..0.05))
+        enc_mu: (0..obs * enc_pop)
+            .map(|k| reference_mean(k % enc_pop, enc_pop) + rng.random_range(-0.05..0.05))
             .collect(),
-        enc_sigma: (0..obs * pop)
+        enc_sigma: (0..obs * enc_pop)
             .map(|_| REFERENCE_SIGMA * rng.random_range(0.8..1.2))
             .collect(),
         layers,
-        dec_w: (0..act * pop)
+        dec_w: (0..act * dec_pop)
             .map(|_| rng.random_range(-dec_bound..dec_bound) * 3.0)
             .collect(),
         dec_b: (0..act)

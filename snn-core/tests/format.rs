@@ -4,11 +4,32 @@ mod common;
 
 use common::random_spec;
 use proptest::prelude::*;
-use snn_core::model::{FORMAT_VERSION, PREAMBLE_LEN};
-use snn_core::{AlignedBuf, ModelError, ModelSpec, NeuronKind, WeightFormat, crc32};
+use snn_core::model::{FORMAT_VERSION, MAX_PROVENANCE_STR, OLDEST_FORMAT_VERSION, PREAMBLE_LEN};
+use snn_core::{AlignedBuf, ModelError, ModelSpec, NeuronKind, Provenance, WeightFormat, crc32};
+use std::path::PathBuf;
 
 fn small(kind: NeuronKind) -> ModelSpec {
     random_spec(7, kind, 3, 2, &[12, 8], 1.5)
+}
+
+const PROVENANCE: Provenance<'static> = Provenance {
+    env: "InvertedDoublePendulum-v4",
+    method: "pt-lif",
+    run: "idp-pt-lif-s0",
+    trainer_version: "host-trainer 0.1.0 (git abc1234)",
+    steps: 61_000,
+    seed: 0,
+    eval_return: 9349.4,
+};
+
+/// A version-1 file from the golden fixtures (the writer only writes version 2).
+fn v1_fixture(name: &str) -> Vec<u8> {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("tests/golden/{name}.snn"));
+    std::fs::read(path).unwrap()
+}
+
+fn header_len(b: &[u8]) -> usize {
+    u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize
 }
 
 /// Recomputes the CRC after a deliberate edit, so the semantic checks behind it are reached.
@@ -68,17 +89,162 @@ fn weights_are_borrowed_in_place() {
     assert_eq!(w.as_ptr() as usize % 16, 0, "blobs are 16-aligned");
 }
 
+fn assert_every_truncation_is_truncated(bytes: &[u8], what: &str) {
+    for n in 0..bytes.len() {
+        match load(&bytes[..n]) {
+            Err(ModelError::Truncated { needed, actual }) => assert!(actual == n && needed > n),
+            other => panic!("{what} truncated to {n} of {}: {other:?}", bytes.len()),
+        }
+    }
+}
+
 #[test]
 fn every_truncation_is_reported_as_truncated() {
     for format in [WeightFormat::F32, WeightFormat::I16, WeightFormat::I8] {
-        let bytes = small(NeuronKind::Dn).to_bytes(format).unwrap();
-        for n in 0..bytes.len() {
-            match load(&bytes[..n]) {
-                Err(ModelError::Truncated { needed, actual }) => assert!(actual == n && needed > n),
-                other => panic!("{format:?} truncated to {n} of {}: {other:?}", bytes.len()),
-            }
-        }
+        let spec = small(NeuronKind::Dn);
+        let bytes = spec.to_bytes(format).unwrap();
+        assert_every_truncation_is_truncated(&bytes, &format!("{format:?}"));
+        let bytes = spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap();
+        assert_every_truncation_is_truncated(&bytes, &format!("{format:?} with provenance"));
     }
+    assert_every_truncation_is_truncated(&v1_fixture("dn_i16"), "version-1 dn_i16");
+}
+
+#[test]
+fn provenance_round_trips_and_is_optional() {
+    let spec = small(NeuronKind::Clif);
+    for format in [WeightFormat::F32, WeightFormat::I16, WeightFormat::I8] {
+        let plain = spec.to_bytes(format).unwrap();
+        let with = spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap();
+        for b in [&plain, &with] {
+            assert_eq!(u16::from_le_bytes([b[4], b[5]]), FORMAT_VERSION);
+        }
+        let (plain, with) = (AlignedBuf::new(&plain), AlignedBuf::new(&with));
+        let (plain, with) = (plain.model().unwrap(), with.model().unwrap());
+        assert_eq!(plain.provenance(), None);
+        assert_eq!(with.provenance(), Some(PROVENANCE));
+        // The record changes nothing else.
+        assert_eq!(plain.header, with.header);
+        assert_eq!(ModelSpec::from_model(&plain), ModelSpec::from_model(&with));
+    }
+}
+
+#[test]
+fn version_1_files_read_as_before() {
+    // lif_i16.snn is random_spec(100, Lif, 4, 2, [32, 24], 2.0) written as version 1.
+    let spec = random_spec(100, NeuronKind::Lif, 4, 2, &[32, 24], 2.0);
+    let v1 = AlignedBuf::new(&v1_fixture("lif_i16"));
+    let v2 = AlignedBuf::new(&spec.to_bytes(WeightFormat::I16).unwrap());
+    let (m1, m2) = (v1.model().unwrap(), v2.model().unwrap());
+    assert_eq!(m1.provenance(), None);
+    assert_eq!(m1.header, m2.header);
+    assert_eq!(ModelSpec::from_model(&m1), ModelSpec::from_model(&m2));
+}
+
+#[test]
+fn versions_are_read_by_their_own_layout() {
+    // A version-1 file relabelled 2 lacks the provenance option: the header ends too early.
+    let mut b = v1_fixture("lif_i16");
+    b[4..6].copy_from_slice(&2u16.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(load(&b), Err(ModelError::HeaderDecode));
+    // A version-2 file relabelled 1 has bytes after the version-1 header.
+    for bytes in [
+        small(NeuronKind::Lif).to_bytes(WeightFormat::I16).unwrap(),
+        small(NeuronKind::Lif)
+            .to_bytes_with_provenance(WeightFormat::I16, &PROVENANCE)
+            .unwrap(),
+    ] {
+        let mut b = bytes;
+        b[4..6].copy_from_slice(&1u16.to_le_bytes());
+        reseal(&mut b);
+        assert_eq!(load(&b), Err(ModelError::HeaderDecode));
+    }
+    for version in [0, OLDEST_FORMAT_VERSION - 1, FORMAT_VERSION + 1, u16::MAX] {
+        let mut b = v1_fixture("lif_i8");
+        b[4..6].copy_from_slice(&version.to_le_bytes());
+        assert_eq!(
+            load(&b),
+            Err(ModelError::UnsupportedVersion {
+                found: version,
+                supported: FORMAT_VERSION
+            })
+        );
+    }
+}
+
+#[test]
+fn invalid_provenance_records_are_refused() {
+    let spec = small(NeuronKind::Lif);
+    let write = |p: &Provenance<'_>| spec.to_bytes_with_provenance(WeightFormat::I8, p);
+    let long = "x".repeat(MAX_PROVENANCE_STR + 1);
+    let longest = "é".repeat(MAX_PROVENANCE_STR / 2);
+    assert!(
+        write(&Provenance {
+            run: &longest,
+            ..PROVENANCE
+        })
+        .is_ok()
+    );
+    for p in [
+        Provenance {
+            env: &long,
+            ..PROVENANCE
+        },
+        Provenance {
+            method: &long,
+            ..PROVENANCE
+        },
+        Provenance {
+            run: &long,
+            ..PROVENANCE
+        },
+        Provenance {
+            trainer_version: &long,
+            ..PROVENANCE
+        },
+    ] {
+        assert_eq!(
+            write(&p),
+            Err(ModelError::InconsistentSizes(
+                "provenance string longer than MAX_PROVENANCE_STR bytes"
+            ))
+        );
+    }
+    assert_eq!(
+        write(&Provenance {
+            run: "a\x1b[2Jb",
+            ..PROVENANCE
+        }),
+        Err(ModelError::ParamOutOfRange("provenance strings"))
+    );
+    for x in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        assert_eq!(
+            write(&Provenance {
+                eval_return: x,
+                ..PROVENANCE
+            }),
+            Err(ModelError::NonFinite("eval_return"))
+        );
+    }
+
+    // Damage a written record where the writer cannot: invalid UTF-8 and a bad option tag.
+    let good = write(&PROVENANCE).unwrap();
+    let end = PREAMBLE_LEN + header_len(&good);
+    let env_at = good[..end]
+        .windows(PROVENANCE.env.len())
+        .position(|w| w == PROVENANCE.env.as_bytes())
+        .unwrap();
+    let mut b = good.clone();
+    b[env_at] = 0xff;
+    reseal(&mut b);
+    assert_eq!(load(&b), Err(ModelError::HeaderDecode), "invalid UTF-8");
+    // The option tag is the byte before the env string's length.
+    let mut b = good.clone();
+    b[env_at - 2] = 2;
+    reseal(&mut b);
+    assert_eq!(load(&b), Err(ModelError::HeaderDecode), "option tag 2");
+    assert!(load(&good).is_ok());
 }
 
 #[test]
@@ -198,9 +364,13 @@ proptest! {
     }
 
     #[test]
-    fn valid_preamble_with_random_tail_never_panics(tail in proptest::collection::vec(any::<u8>(), 0..600), len in 0u32..700) {
+    fn valid_preamble_with_random_tail_never_panics(
+        tail in proptest::collection::vec(any::<u8>(), 0..600),
+        len in 0u32..700,
+        version in OLDEST_FORMAT_VERSION..=FORMAT_VERSION,
+    ) {
         let mut b = b"SNNM".to_vec();
-        b.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        b.extend_from_slice(&version.to_le_bytes());
         b.extend_from_slice(&[0, 0]);
         b.extend_from_slice(&len.to_le_bytes());
         b.extend_from_slice(&[0; 4]);
@@ -211,10 +381,48 @@ proptest! {
 
     #[test]
     fn single_byte_corruption_is_always_rejected(pos in 0usize..10_000, flip in 1u8..=255) {
-        let bytes = small(NeuronKind::Clif).to_bytes(WeightFormat::I8).unwrap();
-        let mut b = bytes.clone();
-        let pos = pos % b.len();
-        b[pos] ^= flip;
-        prop_assert!(load(&b).is_err());
+        let spec = small(NeuronKind::Clif);
+        for bytes in [
+            spec.to_bytes(WeightFormat::I8).unwrap(),
+            spec.to_bytes_with_provenance(WeightFormat::I8, &PROVENANCE).unwrap(),
+            v1_fixture("clif_i16"),
+        ] {
+            let mut b = bytes.clone();
+            let pos = pos % b.len();
+            b[pos] ^= flip;
+            prop_assert!(load(&b).is_err());
+        }
+    }
+
+    /// Random strings and numbers: written iff the loader's rules allow them, then read back
+    /// exactly; the header region of the result, with its CRC fixed, survives any byte values.
+    #[test]
+    fn random_provenance_is_written_iff_valid_and_read_back(
+        env in "\\PC{0,40}|.{0,300}",
+        method in ".{0,20}",
+        run in "[a-z0-9-]{0,300}",
+        trainer_version in "[ -~]{0,60}|\\PC{0,300}",
+        steps in any::<u64>(),
+        seed in any::<u64>(),
+        eval_return in any::<f32>(),
+        damage in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..4),
+    ) {
+        let p = Provenance { env: &env, method: &method, run: &run, trainer_version: &trainer_version, steps, seed, eval_return };
+        let strings = [p.env, p.method, p.run, p.trainer_version];
+        let valid = strings.iter().all(|s| s.len() <= MAX_PROVENANCE_STR && !s.chars().any(char::is_control))
+            && eval_return.is_finite();
+        let written = small(NeuronKind::Lif).to_bytes_with_provenance(WeightFormat::I16, &p);
+        prop_assert_eq!(written.is_ok(), valid, "{:?}", written);
+        if let Ok(bytes) = written {
+            let buf = AlignedBuf::new(&bytes);
+            prop_assert_eq!(buf.model().unwrap().provenance(), Some(p));
+            let mut b = bytes.clone();
+            let header = PREAMBLE_LEN..PREAMBLE_LEN + header_len(&b);
+            for (at, byte) in damage {
+                b[header.start + at % header.len()] = byte;
+            }
+            reseal(&mut b);
+            let _ = load(&b);
+        }
     }
 }

@@ -1,7 +1,7 @@
 //! The QEMU firmware reproduces snn-core's golden vectors bit for bit, on both kernels.
 //!
-//! One firmware instance serves all four golden models: lif_i16 is embedded at build time, the
-//! others are uploaded over the link.
+//! One firmware instance serves all the golden models: lif_i16 (format version 1) is embedded at
+//! build time, the others are uploaded over the link, lif_i16_v2 as a version-2 file.
 
 use firmware_sim::{Controller, QemuConfig, QemuMcu};
 use hil_link::{KernelChoice, McuState, Observation};
@@ -11,7 +11,9 @@ use std::path::PathBuf;
 fn golden(name: &str) -> (Vec<u8>, Vec<Value>) {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../snn-core/tests/golden");
     let model = std::fs::read(dir.join(format!("{name}.snn"))).unwrap();
-    let json = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();
+    // lif_i16_v2 is lif_i16 with a provenance record, so it has lif_i16's vectors.
+    let json = std::fs::read_to_string(dir.join(format!("{}.json", name.trim_end_matches("_v2"))))
+        .unwrap();
     let Value::Array(cases) = serde_json::from_str(&json).unwrap() else {
         panic!("{name}.json is not an array");
     };
@@ -87,5 +89,13 @@ fn firmware_matches_golden_vectors_of_every_model() {
         );
         check(&mut mcu, name, &cases);
     }
+    // A version-2 file with a provenance record (the others are version 1) runs alike.
+    let (v2, cases) = golden("lif_i16_v2");
+    let status = mcu.load_model(&v2).unwrap();
+    assert_eq!(
+        (status.state, status.model_crc),
+        (McuState::Ready, hil_link::model_crc(&v2))
+    );
+    check(&mut mcu, "lif_i16_v2", &cases);
     assert_eq!(mcu.stats().rejected_replies, 0);
 }
