@@ -134,6 +134,7 @@ struct Td3 {
     batch: Batch,
     next_act: Vec<f32>,
     y: Vec<f32>,
+    threads: usize,
 }
 
 impl Td3 {
@@ -155,6 +156,7 @@ impl Td3 {
             batch: Batch::new(obs_dim, act_dim, &mut rng),
             next_act: vec![0.0; BATCH * act_dim],
             y: vec![0.0; BATCH],
+            threads: if two_cores { 2 } else { 1 },
         }
     }
 
@@ -181,10 +183,12 @@ impl Td3 {
     }
 
     fn actor_update(&mut self, g: &dyn Gemm) {
-        black_box(
-            self.actor
-                .td3_step(g, &mut self.critic, &self.batch.obs, &mut self.actor_opt),
-        );
+        let a = self.actor.forward(g, &self.batch.obs);
+        let (loss, d_act) = self.critic.actor_loss_grad(g, &self.batch.obs, a);
+        black_box(loss);
+        self.actor.backward(g, d_act);
+        self.actor_opt
+            .step_with(&mut self.actor.params, self.threads);
     }
 
     fn polyak(&mut self) {

@@ -7,7 +7,7 @@
 use host_trainer::nn::{GemmEngine, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
 use host_trainer::replay_buffer::ReplayBuffer;
 use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
-use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3};
+use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3, Td3Config};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::NeuronKind;
@@ -57,22 +57,16 @@ fn learner<A: Actor>(
     actor: A,
     critic: TwinCritic,
     target: Target<A>,
-    (low, high): (&[f32], &[f32]),
-    obs: usize,
+    bounds: (&[f32], &[f32]),
     threads: usize,
 ) -> Td3<A> {
-    Td3::new(
-        actor,
-        3e-4,
-        critic,
-        3e-4,
-        target,
-        Hyper::default(),
-        low,
-        high,
-        obs,
+    let config = Td3Config {
+        hyper: Hyper::default(),
+        actor_lr: 3e-4,
+        critic_lr: 3e-4,
         threads,
-    )
+    };
+    Td3::new(actor, critic, target, bounds, &config).expect("valid action bounds")
 }
 
 /// One table row: time, dense-equivalent GFLOP and the rate they imply.
@@ -164,7 +158,7 @@ fn main() {
             )
             .unwrap();
             let target = Target::Proxy(Box::new(Proxy::new(proxy, 1e-3, k, ProxyLoss::Mean)));
-            let mut td3 = learner(snn(), critic(), target, (&low, &high), obs, threads);
+            let mut td3 = learner(snn(), critic(), target, (&low, &high), threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = k as f64 * (snn_fwd + proxy_step)
                 + mlp_flops(&proxy_sizes, N)
@@ -174,7 +168,7 @@ fn main() {
         }
         {
             let target = Target::Polyak(snn());
-            let mut td3 = learner(snn(), critic(), target, (&low, &high), obs, threads);
+            let mut td3 = learner(snn(), critic(), target, (&low, &high), threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = snn_fwd + critic_f + 0.5 * snn_step;
             report(name, "vanilla LIF", ms, flops);
@@ -195,7 +189,6 @@ fn main() {
                 critic(),
                 Target::Polyak(ann()),
                 (&low, &high),
-                obs,
                 threads,
             );
             let ms = median_ms(&mut td3, &rb, &mut rng, 40);

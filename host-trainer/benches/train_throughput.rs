@@ -9,7 +9,8 @@
 //! touched).
 
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
-use host_trainer::train::{self, CHECKPOINT, ResumeChanges, RunControl};
+use host_trainer::run_dir::CHECKPOINT;
+use host_trainer::train::{self, Progress, ResumeChanges, RunControl};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
@@ -121,9 +122,10 @@ fn main() -> anyhow::Result<()> {
             cfg.eval_every = u64::MAX / 2;
             cfg.out = scratch(method);
             let ctl = RunControl {
-                progress: false,
+                progress: Progress::Silent,
                 stop: &stop,
                 halt_after: None,
+                force: false,
             };
             let summary = train::train(&cfg, &ctl)?;
             print_row(&label, "Hopper-v4", method, summary.train_steps_per_s);
@@ -145,9 +147,10 @@ fn main() -> anyhow::Result<()> {
             let budget = cfg.steps.max(budget);
             drop(ck);
             let ctl = RunControl {
-                progress: false,
+                progress: Progress::Silent,
                 stop: &stop,
                 halt_after: Some(at + steps),
+                force: false,
             };
             // The run may have been trained on another thread count.
             let changes = ResumeChanges {

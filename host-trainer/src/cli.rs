@@ -2,14 +2,18 @@
 
 use std::path::PathBuf;
 
+use clap::builder::PossibleValuesParser;
 use clap::{Args, Parser, Subcommand};
+use hil_link::Quant;
 use host_trainer::config::{ActorKind, TargetKind};
+use host_trainer::spiking::ResetGrad;
+use host_trainer::td3::ProxyLoss;
 
 /// Training of spiking actors with TD3 on the Gymnasium MuJoCo v4 tasks.
 #[derive(Debug, Parser)]
 #[command(name = "host-trainer", version, about)]
 pub struct Cli {
-    /// The subcommand; without one, a short overview is printed.
+    /// The subcommand; without one, the default `train` runs (PT-LIF on InvertedDoublePendulum-v4).
     #[command(subcommand)]
     pub command: Option<Command>,
 }
@@ -20,14 +24,29 @@ pub enum Command {
     /// Train an actor with TD3 (Polyak target) or the proxy target.
     ///
     /// Without flags: PT-LIF on InvertedDoublePendulum-v4, seed 0, 30k training steps after
-    /// 1000 random ones, into runs/pt-lif-inverteddoublependulum-s0. Defaults otherwise follow
+    /// 1000 random ones, into runs/pt-lif-inverteddoublependulum-s0-HASH (HASH: of the resolved
+    /// configuration, so different runs never share a default folder). Defaults otherwise follow
     /// the paper per neuron kind (Tables 5-7); `--config FILE.toml` and every flag override them.
+    /// A folder that is not empty is refused: continue its run with `--resume`, or `--force`.
     Train(Box<TrainArgs>),
-    /// Evaluate the actor of a run folder: deterministic episodes on a fresh env seeded seed+100.
+    /// Evaluate a run's actor (deterministic episodes on a fresh env seeded seed+100), or a model
+    /// file's f32 and fixed-point actors on the task it records.
     Eval {
         /// Run folder (with checkpoint.bin).
+        #[arg(long, required_unless_present = "model", conflicts_with = "model")]
+        run: Option<PathBuf>,
+        /// Exported model file; evaluated on the env it records (or `--env` for older files).
         #[arg(long)]
-        run: PathBuf,
+        model: Option<PathBuf>,
+        /// Env for `--model`; must equal the one the model records, unless --allow-env-mismatch.
+        #[arg(long, requires = "model")]
+        env: Option<String>,
+        /// Evaluate a model on another env than the one it records (same dimensions only).
+        #[arg(long, requires = "env")]
+        allow_env_mismatch: bool,
+        /// Base seed of the episodes for `--model` (the env is seeded once with it).
+        #[arg(long, default_value_t = 100, requires = "model")]
+        seed: u64,
         /// Episodes.
         #[arg(long, default_value_t = 10)]
         episodes: usize,
@@ -58,6 +77,9 @@ pub enum Command {
         /// Evaluation episodes per path.
         #[arg(long, default_value_t = 10)]
         episodes: usize,
+        /// Replace an existing model file at --out.
+        #[arg(long)]
+        force: bool,
     },
     /// Replay a start state and actions on an env and print one JSON line per step.
     ///
@@ -75,15 +97,6 @@ pub enum Command {
     },
 }
 
-/// Weight storage of an exported model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Quant {
-    /// i16 weights with per-layer power-of-two scales.
-    I16,
-    /// i8 weights with per-layer power-of-two scales.
-    I8,
-}
-
 /// Flags of `train`; each given one overrides the configuration file and the defaults.
 #[derive(Debug, Args, Default)]
 pub struct TrainArgs {
@@ -94,9 +107,13 @@ pub struct TrainArgs {
     /// TOML file with any configuration keys (as written to a run folder's config.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Hide the progress bar.
+    /// No progress bar: one status line per evaluation instead (for logs and batch jobs).
     #[arg(long)]
     pub no_progress: bool,
+    /// Start in a folder that is not empty, replacing the run files in it (config.toml,
+    /// evals.csv, metrics.csv, checkpoint.bin).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// Gymnasium task id.
     #[arg(long)]
     pub env: Option<String>,
@@ -164,8 +181,8 @@ pub struct TrainArgs {
     #[arg(long, value_delimiter = ',')]
     pub proxy_hidden: Option<Vec<usize>>,
     /// Proxy loss: `mean` (authors' code) or `sum-over-actions` (paper Eq. 8).
-    #[arg(long)]
-    pub proxy_loss: Option<String>,
+    #[arg(long, value_enum)]
+    pub proxy_loss: Option<ProxyLoss>,
     /// Critic hidden widths.
     #[arg(long, value_delimiter = ',')]
     pub critic_hidden: Option<Vec<usize>>,
@@ -185,11 +202,11 @@ pub struct TrainArgs {
     #[arg(long)]
     pub dec_pop: Option<usize>,
     /// DN θu sign: `plus` (authors' code) or `minus` (paper).
-    #[arg(long)]
+    #[arg(long, value_parser = PossibleValuesParser::new(["plus", "minus"]))]
     pub dn_theta_u_sign: Option<String>,
     /// Reset-path gradient: `through` (autograd, default) or `detached`.
-    #[arg(long)]
-    pub reset_grad: Option<String>,
+    #[arg(long, value_enum)]
+    pub reset_grad: Option<ResetGrad>,
     /// Threads for the updates.
     #[arg(long)]
     pub threads: Option<usize>,

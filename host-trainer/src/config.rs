@@ -134,7 +134,7 @@ impl TrainConfig {
         } else {
             (25_000, 1_000_000)
         };
-        TrainConfig {
+        let mut cfg = TrainConfig {
             env: env.to_string(),
             actor,
             target,
@@ -163,8 +163,27 @@ impl TrainConfig {
             threads: 2,
             log_every: 1_000,
             checkpoint_every: 50_000,
-            out: default_out(env, actor, target, 0),
-        }
+            out: PathBuf::new(),
+        };
+        cfg.out = cfg.default_out();
+        cfg
+    }
+
+    /// `runs/METHOD-ENV-sSEED-HASH`, HASH an 8-digit CRC-32 of the configuration without its
+    /// folder: runs that differ in any key get different folders, the same run the same one.
+    pub fn default_out(&self) -> PathBuf {
+        let keyed = TrainConfig {
+            out: PathBuf::new(),
+            ..self.clone()
+        };
+        let text = toml::to_string(&keyed).expect("a configuration serialises");
+        PathBuf::from(format!(
+            "runs/{}-{}-s{}-{:08x}",
+            self.method(),
+            short_env(&self.env),
+            self.seed,
+            snn_core::crc32(text.as_bytes())
+        ))
     }
 
     /// Resolves a configuration: the paper's defaults for the env/actor/target named by the
@@ -201,7 +220,7 @@ impl TrainConfig {
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
         if !explicit_out {
-            cfg.out = default_out(&cfg.env, cfg.actor, cfg.target, cfg.seed);
+            cfg.out = cfg.default_out();
         }
         cfg.validate()?;
         Ok(cfg)
@@ -223,12 +242,6 @@ impl TrainConfig {
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(ConfigError::Invalid(format!("{name} must be at least 1")));
         }
-        if self.timesteps > 255 {
-            return Err(ConfigError::Invalid(
-                "timesteps must be at most 255 (the model file keeps spike counts in a byte)"
-                    .into(),
-            ));
-        }
         for (name, x) in [
             ("actor_lr", self.actor_lr),
             ("critic_lr", self.critic_lr),
@@ -245,7 +258,29 @@ impl TrainConfig {
                 "tau and gamma must lie in [0, 1]".into(),
             ));
         }
-        Ok(())
+        self.check_deployable()
+    }
+
+    /// Refuses a spiking actor that no controller could run, before hours are spent training it:
+    /// the same limits that `export` and the firmware apply ([`hil_link::check_shape`]).
+    fn check_deployable(&self) -> Result<(), ConfigError> {
+        let Some(neuron) = self.actor.neuron() else {
+            return Ok(());
+        };
+        let env = mujoco_tasks::make(&self.env).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        let shape = hil_link::ActorShape {
+            neuron,
+            obs_dim: env.obs_dim(),
+            act_dim: env.action_dim(),
+            enc_pop: self.enc_pop,
+            dec_pop: self.dec_pop,
+            hidden: &self.snn_hidden,
+            timesteps: self.timesteps,
+        };
+        hil_link::check_shape(&shape).map_err(|e| ConfigError::Undeployable {
+            env: self.env.clone(),
+            reason: e.to_string(),
+        })
     }
 
     /// Short method name, e.g. `pt-lif`, `lif`, `ann`, `pn-ann`.
@@ -279,6 +314,14 @@ pub enum ConfigError {
     /// A value out of range.
     #[error("configuration: {0}")]
     Invalid(String),
+    /// The spiking actor would exceed what a controller can run.
+    #[error("configuration: this spiking actor for {env} could not be deployed: {reason}")]
+    Undeployable {
+        /// The task.
+        env: String,
+        /// The limit it exceeds.
+        reason: String,
+    },
 }
 
 /// Merges `v` into `table[k]`, recursing into sub-tables so `[td3] tau = …` keeps the other keys.
@@ -293,12 +336,4 @@ fn merge(table: &mut toml::Table, k: String, v: toml::Value) {
             table.insert(k, v);
         }
     }
-}
-
-fn default_out(env: &str, actor: ActorKind, target: TargetKind, seed: u64) -> PathBuf {
-    PathBuf::from(format!(
-        "runs/{}-{}-s{seed}",
-        method_name(actor, target),
-        short_env(env)
-    ))
 }

@@ -9,15 +9,17 @@ use std::path::Path;
 use anyhow::Context;
 use clap::Parser;
 use host_trainer::config::TrainConfig;
+use host_trainer::evaluate::{evaluate_run, mean_std};
 use host_trainer::export;
-use host_trainer::train::{self, RunControl};
+use host_trainer::run_dir::write_atomic;
+use host_trainer::train::{self, Progress, RunControl};
 use mujoco_tasks::{self as env, ReplayInput};
 use serde::Serialize;
 use snn_core::WeightFormat;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use cli::{Cli, Command, Quant, TrainArgs};
+use cli::{Cli, Command, TrainArgs};
 
 /// One output line of `env-replay`.
 #[derive(Serialize)]
@@ -61,9 +63,14 @@ fn train(args: &TrainArgs) -> anyhow::Result<()> {
     })
     .context("installing the Ctrl-C handler")?;
     let ctl = RunControl {
-        progress: !args.no_progress,
+        progress: if args.no_progress {
+            Progress::Lines
+        } else {
+            Progress::Bar
+        },
         stop: &stop,
         halt_after: None,
+        force: args.force,
     };
     let (summary, dir) = match &args.resume {
         Some(dir) => {
@@ -122,8 +129,68 @@ fn train(args: &TrainArgs) -> anyhow::Result<()> {
 
 fn write_json_report(path: &Path, r: &export::ExportReport) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(r)? + "\n";
-    train::write_atomic(path, text.as_bytes())?;
+    write_atomic(path, text.as_bytes())?;
     println!("report in {}", path.display());
+    Ok(())
+}
+
+fn print_returns(r: &export::ModelReturns, episodes: usize) {
+    let ((fm, fs), (qm, qs)) = r.summary();
+    println!("f32 actor:         return {fm:.1} ± {fs:.1} over {episodes} episodes");
+    println!("fixed-point actor: return {qm:.1} ± {qs:.1} on the same episodes");
+    println!(
+        "per inference: {:.0} SOPs, firing {:?}, {:.2} nJ (dense ANN of the same shape: {:.2} nJ)",
+        r.sops_per_inference,
+        r.firing_rates
+            .iter()
+            .map(|x| (x * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>(),
+        r.snn_nj,
+        r.ann_nj
+    );
+}
+
+/// `eval --model`: the env comes from the model's provenance; a different `--env` is refused.
+fn eval_model(
+    path: &Path,
+    env: Option<&str>,
+    allow_mismatch: bool,
+    seed: u64,
+    episodes: usize,
+) -> anyhow::Result<()> {
+    let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let buf = snn_core::AlignedBuf::new(&bytes);
+    let model = buf
+        .model()
+        .with_context(|| format!("loading {}", path.display()))?;
+    let recorded = model.provenance().map(|p| p.env.to_string());
+    let env = match (env, recorded.as_deref()) {
+        (Some(given), Some(rec)) if given != rec && !allow_mismatch => anyhow::bail!(
+            "{} was trained on {rec}, not {given} (pass --allow-env-mismatch to evaluate it anyway)",
+            path.display()
+        ),
+        (Some(given), _) => given.to_string(),
+        (None, Some(rec)) => rec.to_string(),
+        (None, None) => anyhow::bail!(
+            "{} records no env (a version-1 model file): name it with --env",
+            path.display()
+        ),
+    };
+    if let Some(p) = model.provenance() {
+        println!(
+            "{}: {} on {} from run {} ({} env steps, seed {}, return {:.1} at export; {})",
+            path.display(),
+            p.method,
+            p.env,
+            p.run,
+            p.steps,
+            p.seed,
+            p.eval_return,
+            p.trainer_version
+        );
+    }
+    let r = export::evaluate_model(&bytes, &env, seed, episodes)?;
+    print_returns(&r, episodes);
     Ok(())
 }
 
@@ -131,17 +198,30 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::EnvReplay { env, input }) => env_replay(&env, &input),
         Some(Command::Train(args)) => train(&args),
-        Some(Command::Eval { run, episodes }) => {
-            let (returns, lens) = train::evaluate_run(&run, episodes)?;
-            let (m, sd) = train::mean_std(&returns);
-            let mean_len = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
-            println!(
-                "{}: return {m:.1} ± {sd:.1} over {episodes} episodes (mean length {mean_len:.0})",
-                run.display()
-            );
-            println!("returns: {returns:?}");
-            Ok(())
-        }
+        Some(Command::Eval {
+            run,
+            model,
+            env,
+            allow_env_mismatch,
+            seed,
+            episodes,
+        }) => match (run, model) {
+            (Some(run), _) => {
+                let (returns, lens) = evaluate_run(&run, episodes)?;
+                let (m, sd) = mean_std(&returns);
+                let mean_len = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+                println!(
+                    "{}: return {m:.1} ± {sd:.1} over {episodes} episodes (mean length {mean_len:.0})",
+                    run.display()
+                );
+                println!("returns: {returns:?}");
+                Ok(())
+            }
+            (None, Some(model)) => {
+                eval_model(&model, env.as_deref(), allow_env_mismatch, seed, episodes)
+            }
+            (None, None) => unreachable!("clap requires --run or --model"),
+        },
         Some(Command::Plot { runs, out }) => {
             for c in host_trainer::plot::plot(&runs, &out)? {
                 let best = c
@@ -169,30 +249,19 @@ fn main() -> anyhow::Result<()> {
             out,
             quant,
             episodes,
+            force,
         }) => {
-            let format = match quant {
-                Quant::I16 => WeightFormat::I16,
-                Quant::I8 => WeightFormat::I8,
-            };
-            let r = export::export(&run, &out, format, episodes)?;
-            let ((fm, fs), (qm, qs)) = r.summary();
+            let format = WeightFormat::from(quant);
+            let r = export::export(&run, &out, format, episodes, force)?;
             println!(
-                "wrote {} ({} bytes, {quant:?} weights)",
+                "wrote {} ({} bytes, {quant:?} weights; {} {} after {} env steps)",
                 out.display(),
-                r.file_bytes
+                r.file_bytes,
+                r.method,
+                r.env,
+                r.steps
             );
-            println!("f32 actor:         return {fm:.1} ± {fs:.1} over {episodes} episodes");
-            println!("fixed-point actor: return {qm:.1} ± {qs:.1} on the same episodes");
-            println!(
-                "per inference: {:.0} SOPs, firing {:?}, {:.2} nJ (dense ANN of the same shape: {:.2} nJ)",
-                r.sops_per_inference,
-                r.firing_rates
-                    .iter()
-                    .map(|x| (x * 1000.0).round() / 1000.0)
-                    .collect::<Vec<_>>(),
-                r.snn_nj,
-                r.ann_nj
-            );
+            print_returns(&r.returns, episodes);
             write_json_report(&out.with_extension("json"), &r)
         }
         // The main job: the default training run.

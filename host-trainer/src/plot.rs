@@ -69,7 +69,7 @@ pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
             let points = (0..shortest)
                 .map(|i| {
                     let xs: Vec<f64> = evals.iter().map(|e| e[i].1).collect();
-                    let (m, s) = crate::train::mean_std(&xs);
+                    let (m, s) = crate::evaluate::mean_std(&xs);
                     (evals[0][i].0, m, s)
                 })
                 .collect();

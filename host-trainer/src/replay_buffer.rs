@@ -121,14 +121,24 @@ impl ReplayBuffer {
 
     /// Every stored array with its name, for checkpoints.
     pub fn arrays(&self) -> [(&'static str, &[f32]); 5] {
+        let [o, a, r, n, d] = Self::ARRAY_NAMES;
         [
-            ("replay.obs", &self.obs),
-            ("replay.action", &self.action),
-            ("replay.reward", &self.reward),
-            ("replay.next_obs", &self.next_obs),
-            ("replay.not_done", &self.not_done),
+            (o, &self.obs),
+            (a, &self.action),
+            (r, &self.reward),
+            (n, &self.next_obs),
+            (d, &self.not_done),
         ]
     }
+
+    /// Names of the arrays of [`ReplayBuffer::arrays`], in the order [`ReplayBuffer::restore`] takes them.
+    pub const ARRAY_NAMES: [&'static str; 5] = [
+        "replay.obs",
+        "replay.action",
+        "replay.reward",
+        "replay.next_obs",
+        "replay.not_done",
+    ];
 
     /// Write position and length, for checkpoints.
     pub fn cursor(&self) -> (usize, usize) {

@@ -5,7 +5,7 @@
 //! paper as the authors' code runs it: K proxy steps on fresh minibatches, then the critic and
 //! (every d-th call) the actor on the last of those minibatches; only the critics keep Polyak targets.
 
-use crate::nn::{Adam, Gemm, GemmEngine, MlpActor, ParamBuf, TanhScale, TwinCritic};
+use crate::nn::{Adam, Gemm, GemmEngine, MlpActor, NnError, ParamBuf, TanhScale, TwinCritic};
 use crate::replay_buffer::{Batch, ReplayBuffer};
 use crate::spiking::SpikingActor;
 use rand::Rng;
@@ -25,7 +25,9 @@ pub trait Actor: Clone + Send {
     fn params_mut(&mut self) -> &mut ParamBuf;
     /// Mean firing rate per spiking layer in the last forward pass (empty for ANNs).
     fn firing_rates(&self) -> Vec<f32>;
-    /// Threads for products the actor computes itself (those through a [`Gemm`] follow the kernel).
+    /// Observation dimension.
+    fn obs_dim(&self) -> usize;
+    /// Threads for products the actor computes itself (those through a [`Gemm`] follow the engine).
     fn set_threads(&mut self, _threads: usize) {}
 }
 
@@ -45,6 +47,9 @@ impl Actor for MlpActor {
     }
     fn firing_rates(&self) -> Vec<f32> {
         Vec::new()
+    }
+    fn obs_dim(&self) -> usize {
+        self.mlp().in_dim()
     }
     fn set_threads(&mut self, threads: usize) {
         // Two half-batches on two cores beat splitting each 256-row product (measured in nn_step).
@@ -69,13 +74,18 @@ impl Actor for SpikingActor {
     fn firing_rates(&self) -> Vec<f32> {
         SpikingActor::firing_rates(self)
     }
+    fn obs_dim(&self) -> usize {
+        SpikingActor::obs_dim(self)
+    }
     fn set_threads(&mut self, threads: usize) {
         SpikingActor::set_threads(self, threads)
     }
 }
 
 /// How the proxy's regression loss is reduced.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum ProxyLoss {
     /// Mean over batch × action dimensions, PyTorch's `F.mse_loss` in the authors' code (default).
@@ -129,6 +139,32 @@ pub enum Target<A> {
     Proxy(Box<Proxy>),
 }
 
+impl<A: Actor> Target<A> {
+    /// The target policy's actions π'(obs) (before smoothing noise), with the products of `plan`.
+    pub fn action(&mut self, plan: &GemmPlan, obs: &[f32]) -> &[f32] {
+        match self {
+            Target::Proxy(proxy) => proxy.net.forward(&plan.narrow, obs),
+            Target::Polyak(actor) => actor.forward(&plan.actor::<A>(), obs),
+        }
+    }
+
+    /// Spreads the target network's work over `threads` cores.
+    fn set_threads(&mut self, threads: usize) {
+        match self {
+            Target::Polyak(actor) => actor.set_threads(threads),
+            // Data-parallel halves also split the proxy's Adam step between the threads.
+            Target::Proxy(proxy) => proxy.net.set_data_parallel(threads > 1),
+        }
+    }
+
+    /// The Polyak copy's update toward the online actor; the proxy has none (it regresses instead).
+    fn polyak_from(&mut self, actor: &A, tau: f32) {
+        if let Target::Polyak(target) = self {
+            target.params_mut().polyak_from(actor.params(), tau);
+        }
+    }
+}
+
 /// TD3 hyper-parameters (sfujim/TD3 defaults).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Hyper {
@@ -170,17 +206,20 @@ pub struct StepStats {
     pub proxy_loss: Option<f32>,
 }
 
-/// Matrix kernels for the different product sizes of one step.
+/// Which GEMM engine serves which products of one step on a given number of cores: the one
+/// place where TD3's threading is decided.
 #[derive(Clone, Copy, Debug)]
 pub struct GemmPlan {
-    /// Large products (spiking actor over T·B rows, proxy): split over the cores.
+    /// Large products (spiking actor over T·B rows): split over the cores.
     pub wide: GemmEngine,
     /// Products inside `rayon::join` branches and small ones.
     pub narrow: GemmEngine,
+    /// Cores for the optimiser steps.
+    pub threads: usize,
 }
 
 impl GemmPlan {
-    /// GemmPlan for `threads` cores (the twin critics then run one per core).
+    /// The plan for `threads` cores (the twin critics then run one per core).
     pub fn for_threads(threads: usize) -> Self {
         let wide = if threads > 1 {
             GemmEngine::rayon(threads)
@@ -190,8 +229,31 @@ impl GemmPlan {
         GemmPlan {
             wide,
             narrow: GemmEngine::SEQUENTIAL,
+            threads: threads.max(1),
         }
     }
+
+    /// The engine for an actor's products: single-threaded when the actor splits batches itself.
+    pub fn actor<A: Actor>(&self) -> GemmEngine {
+        if A::SPLITS_BATCH {
+            self.narrow
+        } else {
+            self.wide
+        }
+    }
+}
+
+/// The learning rates and threading of a learner (the networks come built).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Td3Config {
+    /// TD3 hyper-parameters.
+    pub hyper: Hyper,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Cores for the updates.
+    pub threads: usize,
 }
 
 /// The learner: actor, twin critics with Polyak targets, optimisers and the target strategy.
@@ -216,8 +278,7 @@ pub struct Td3<A: Actor> {
     bounds: TanhScale,
     low: Vec<f32>,
     high: Vec<f32>,
-    kernels: GemmPlan,
-    threads: usize,
+    plan: GemmPlan,
     batch: Batch,
     next_action: Vec<f32>,
     y: Vec<f32>,
@@ -226,49 +287,41 @@ pub struct Td3<A: Actor> {
 
 impl<A: Actor> Td3<A> {
     /// A learner around freshly built networks; `target` is built by the caller from the actor.
-    #[allow(clippy::too_many_arguments)]
+    /// `low`/`high` are the env's action bounds.
     pub fn new(
         mut actor: A,
-        actor_lr: f32,
         mut critic: TwinCritic,
-        critic_lr: f32,
         mut target: Target<A>,
-        hyper: Hyper,
-        low: &[f32],
-        high: &[f32],
-        obs_dim: usize,
-        threads: usize,
-    ) -> Self {
+        bounds: (&[f32], &[f32]),
+        config: &Td3Config,
+    ) -> Result<Self, NnError> {
+        let (low, high) = bounds;
+        let threads = config.threads;
         critic.set_concurrent(threads > 1);
         actor.set_threads(threads);
-        match &mut target {
-            Target::Polyak(t) => t.set_threads(threads),
-            // Data-parallel halves also split the proxy's Adam step between the threads.
-            Target::Proxy(p) => p.net.set_data_parallel(threads > 1),
-        }
-        let actor_adam = Adam::new(actor.params().len(), actor_lr);
-        let critic_adam = Adam::new(critic.params.len(), critic_lr);
-        let act_dim = low.len();
-        let n = hyper.batch_size;
-        Td3 {
+        target.set_threads(threads);
+        let actor_adam = Adam::new(actor.params().len(), config.actor_lr);
+        let critic_adam = Adam::new(critic.params.len(), config.critic_lr);
+        let (obs_dim, act_dim) = (actor.obs_dim(), low.len());
+        let n = config.hyper.batch_size;
+        Ok(Td3 {
             actor,
             actor_adam,
             critic_target: critic.clone(),
             critic,
             critic_adam,
             target,
-            hyper,
+            hyper: config.hyper,
             total_it: 0,
-            bounds: TanhScale::from_bounds(low, high).expect("env bounds are valid"),
+            bounds: TanhScale::from_bounds(low, high)?,
             low: low.to_vec(),
             high: high.to_vec(),
-            kernels: GemmPlan::for_threads(threads),
-            threads,
+            plan: GemmPlan::for_threads(threads),
             batch: Batch::new(n, obs_dim, act_dim),
             next_action: vec![0.0; n * act_dim],
             y: vec![0.0; n],
             snn_out: vec![0.0; n * act_dim],
-        }
+        })
     }
 
     /// Observation dimension.
@@ -284,8 +337,8 @@ impl<A: Actor> Td3<A> {
     /// One gradient iteration of TD3 (or PT-TD3) on minibatches drawn from `replay`.
     pub fn train_step<R: Rng + ?Sized>(&mut self, replay: &ReplayBuffer, rng: &mut R) -> StepStats {
         self.total_it += 1;
-        let k = self.kernels;
-        let ka = self.actor_kernel();
+        let plan = self.plan;
+        let ka = plan.actor::<A>();
         let act_dim = self.low.len();
         let mut stats = StepStats::default();
 
@@ -297,17 +350,15 @@ impl<A: Actor> Td3<A> {
                     replay.sample(rng, &mut self.batch);
                     let out = self.actor.forward(&ka, &self.batch.obs);
                     self.snn_out.copy_from_slice(out);
-                    stats.proxy_loss = Some(proxy.step(&k.narrow, &self.batch.obs, &self.snn_out));
+                    stats.proxy_loss =
+                        Some(proxy.step(&plan.narrow, &self.batch.obs, &self.snn_out));
                 }
             }
             Target::Polyak(_) => replay.sample(rng, &mut self.batch),
         }
 
         // Target action with clipped smoothing noise: a' = clip(π'(s') + clip(ε, −c, c), bounds).
-        let next = match &mut self.target {
-            Target::Proxy(proxy) => proxy.net.forward(&k.narrow, &self.batch.next_obs),
-            Target::Polyak(actor_target) => actor_target.forward(&ka, &self.batch.next_obs),
-        };
+        let next = self.target.action(&plan, &self.batch.next_obs);
         self.next_action.copy_from_slice(next);
         let (sigma, clip) = (self.hyper.policy_noise, self.hyper.noise_clip);
         for (i, a) in self.next_action.iter_mut().enumerate() {
@@ -319,9 +370,9 @@ impl<A: Actor> Td3<A> {
         }
 
         // y = r + not_done · γ · min(Q1', Q2')(s', a').
-        let q_next = self
-            .critic_target
-            .min_q(&k.narrow, &self.batch.next_obs, &self.next_action);
+        let q_next =
+            self.critic_target
+                .min_q(&plan.narrow, &self.batch.next_obs, &self.next_action);
         for (((y, &r), &nd), &q) in self
             .y
             .iter_mut()
@@ -333,59 +384,41 @@ impl<A: Actor> Td3<A> {
         }
         stats.critic_loss =
             self.critic
-                .loss_backward(&k.narrow, &self.batch.obs, &self.batch.action, &self.y);
-        if self.threads > 1 {
-            self.critic_adam.step_two_threads(&mut self.critic.params);
-        } else {
-            self.critic_adam.step(&mut self.critic.params);
-        }
+                .loss_backward(&plan.narrow, &self.batch.obs, &self.batch.action, &self.y);
+        self.critic_adam
+            .step_with(&mut self.critic.params, plan.threads);
 
         // Delayed actor update and Polyak targets.
         if self.total_it.is_multiple_of(self.hyper.policy_freq) {
             let a = self.actor.forward(&ka, &self.batch.obs);
-            let (loss, d_act) = self.critic.actor_loss_grad(&k.narrow, &self.batch.obs, a);
+            let (loss, d_act) = self
+                .critic
+                .actor_loss_grad(&plan.narrow, &self.batch.obs, a);
             stats.actor_loss = Some(loss);
             self.actor.backward(&ka, d_act);
-            if self.threads > 1 {
-                self.actor_adam.step_two_threads(self.actor.params_mut());
-            } else {
-                self.actor_adam.step(self.actor.params_mut());
-            }
+            self.actor_adam
+                .step_with(self.actor.params_mut(), plan.threads);
             let tau = self.hyper.tau;
             self.critic_target
                 .params
                 .polyak_from(&self.critic.params, tau);
-            if let Target::Polyak(actor_target) = &mut self.target {
-                actor_target
-                    .params_mut()
-                    .polyak_from(self.actor.params(), tau);
-            }
+            self.target.polyak_from(&self.actor, tau);
         }
         stats
     }
 
     /// MSE between the target policy's and the online actor's actions on the last batch (Fig. 2(d)).
     pub fn target_gap(&mut self) -> f32 {
-        let (k, ka) = (self.kernels, self.actor_kernel());
-        let online = self.actor.forward(&ka, &self.batch.obs).to_vec();
-        let target = match &mut self.target {
-            Target::Proxy(proxy) => proxy.net.forward(&k.narrow, &self.batch.obs),
-            Target::Polyak(actor_target) => actor_target.forward(&ka, &self.batch.obs),
-        };
-        crate::nn::mse_loss(target, &online)
-    }
-
-    /// The kernel for the actor's products: single-threaded when the actor splits batches itself.
-    fn actor_kernel(&self) -> GemmEngine {
-        if A::SPLITS_BATCH {
-            self.kernels.narrow
-        } else {
-            self.kernels.wide
-        }
+        let plan = self.plan;
+        let online = self
+            .actor
+            .forward(&plan.actor::<A>(), &self.batch.obs)
+            .to_vec();
+        crate::nn::mse_loss(self.target.action(&plan, &self.batch.obs), &online)
     }
 
     /// Deterministic action for one observation (evaluation, and exploration before noise).
     pub fn act(&mut self, obs: &[f32]) -> &[f32] {
-        self.actor.forward(&self.kernels.narrow, obs)
+        self.actor.forward(&self.plan.narrow, obs)
     }
 }

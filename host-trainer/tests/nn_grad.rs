@@ -407,8 +407,9 @@ fn check_actor_through_critic(parallel: bool) {
         margin > KINK_MARGIN,
         "pre-activation {margin:e} from a kink; pick another seed"
     );
-    let mut adam = Adam::new(actor.params.len(), 1e-3);
-    let loss = actor.td3_step(&G, &mut critic, &obs, &mut adam);
+    let a = actor.forward(&G, &obs);
+    let (loss, d_act) = critic.actor_loss_grad(&G, &obs, a);
+    actor.backward(&G, d_act);
     assert!(
         (f64::from(loss) - want).abs() < 1e-5 * (1.0 + want.abs()),
         "loss {loss} vs reference {want}"

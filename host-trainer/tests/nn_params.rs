@@ -97,7 +97,7 @@ fn adam_on_two_threads_is_bitwise_the_same() {
         a.grads.copy_from_slice(&g);
         b.grads.copy_from_slice(&g);
         oa.step(&mut a);
-        ob.step_two_threads(&mut b);
+        ob.step_with(&mut b, 2);
     }
     assert_eq!(a, b);
 }
@@ -236,7 +236,11 @@ fn train(seed: u64, concurrent: bool, split: bool, kernel: GemmEngine) -> Run {
             .collect();
         losses.push(critic.loss_backward(&kernel, &obs, &act, &y));
         critic_opt.step(&mut critic.params);
-        losses.push(actor.td3_step(&kernel, &mut critic, &obs, &mut actor_opt));
+        let a = actor.forward(&kernel, &obs);
+        let (loss, d_act) = critic.actor_loss_grad(&kernel, &obs, a);
+        losses.push(loss);
+        actor.backward(&kernel, d_act);
+        actor_opt.step_with(&mut actor.params, if split { 2 } else { 1 });
         target.params.polyak_from(&critic.params, 0.005);
     }
     (actor.params.values, critic.params.values, losses)

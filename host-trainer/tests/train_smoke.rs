@@ -2,7 +2,8 @@
 
 use host_trainer::checkpoint::Checkpoint;
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
-use host_trainer::train::{CHECKPOINT, RunControl, resume, train};
+use host_trainer::run_dir::CHECKPOINT;
+use host_trainer::train::{Progress, RunControl, resume, train};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
@@ -35,9 +36,10 @@ fn scratch(name: &str) -> PathBuf {
 
 fn ctl(stop: &AtomicBool, halt_after: Option<u64>) -> RunControl<'_> {
     RunControl {
-        progress: false,
+        progress: Progress::Silent,
         stop,
         halt_after,
+        force: false,
     }
 }
 
@@ -170,4 +172,60 @@ fn corrupt_or_truncated_checkpoints_are_refused_and_leave_the_run_alone() {
         }
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_new_run_never_overwrites_another_run() {
+    let dir = scratch("no-overwrite");
+    let stop = AtomicBool::new(false);
+    let first = short(ActorKind::Ann, TargetKind::Polyak, &dir);
+    let first = TrainConfig {
+        steps: 200,
+        start_steps: 100,
+        ..first
+    };
+    train(&first, &ctl(&stop, None)).unwrap();
+    let files = |d: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .map(|p| (p.display().to_string(), std::fs::read(&p).unwrap()))
+            .collect();
+        v.sort();
+        v
+    };
+    let before = files(&dir);
+    let second = TrainConfig {
+        seed: 1,
+        ..first.clone()
+    };
+    let err = train(&second, &ctl(&stop, None)).unwrap_err().to_string();
+    assert!(
+        err.contains("--resume") && err.contains("--force") && err.contains("config.toml"),
+        "{err}"
+    );
+    assert_eq!(files(&dir), before, "the refused run changed the folder");
+    let forced = RunControl {
+        force: true,
+        ..ctl(&stop, None)
+    };
+    train(&second, &forced).unwrap();
+    let cfg: TrainConfig =
+        toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(cfg.seed, 1, "--force replaced the run");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn default_folders_differ_between_runs_and_not_within_one() {
+    let a = TrainConfig::paper("Hopper-v4", ActorKind::Lif, TargetKind::Proxy);
+    let same = TrainConfig::paper("Hopper-v4", ActorKind::Lif, TargetKind::Proxy);
+    let other_lr = TrainConfig {
+        proxy_lr: 3e-3,
+        ..a.clone()
+    };
+    assert_eq!(a.out, same.out);
+    assert_ne!(a.out, other_lr.default_out());
+    let name = a.out.display().to_string();
+    assert!(name.starts_with("runs/pt-lif-hopper-s0-"), "{name}");
 }

@@ -3,9 +3,15 @@
 //! Layout: magic `SNNCKPT1`, a u64 length and a JSON header ([`Meta`]), the f32 arrays the
 //! header lists (raw little-endian, in order), and a CRC-32 of all preceding bytes. Files are
 //! written through a temporary file and a rename, so a crash never leaves a partial checkpoint.
+//! Reading never panics: every size in the header is checked against the file before use.
+//!
+//! [`state`] turns a learner and its loop state into a checkpoint and back.
+
+pub mod state;
 
 use crate::config::TrainConfig;
-use crate::train::{EvalRow, MetricRow, write_atomic};
+use crate::logs::{EvalRow, IntervalSums, MetricRow};
+use crate::run_dir::write_atomic;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -14,8 +20,8 @@ const MAGIC: &[u8; 8] = b"SNNCKPT1";
 /// Why a checkpoint could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    /// The file could not be read.
-    #[error("cannot read checkpoint {path}: {source}")]
+    /// The file could not be read or written.
+    #[error("cannot access checkpoint {path}: {source}")]
     Io {
         /// File path.
         path: String,
@@ -55,13 +61,6 @@ pub struct RngState {
     pub word_pos: String,
 }
 
-/// Optimiser state.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AdamMeta {
-    /// Steps taken.
-    pub steps: u64,
-}
-
 /// Everything but the large arrays.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Meta {
@@ -73,8 +72,9 @@ pub struct Meta {
     pub total_it: u64,
     /// The trainer's generator.
     pub rng: RngState,
-    /// Partial sums of the current logging interval: critic, actor, proxy losses and their counts.
-    pub interval: [f64; 6],
+    /// Partial sums of the current logging interval (checkpoints before the names hold them as
+    /// an array of six, which still reads).
+    pub interval: IntervalSums,
     /// Evaluations so far.
     pub evals: Vec<EvalRow>,
     /// Metric rows so far.
@@ -103,7 +103,8 @@ impl Checkpoint {
             .arrays
             .iter()
             .position(|(n, _)| n == name)
-            .map(|i| self.data[i].as_slice())
+            .and_then(|i| self.data.get(i))
+            .map(Vec::as_slice)
             .ok_or_else(|| CheckpointError::Mismatch(format!("array {name} missing")))
     }
 
@@ -141,7 +142,7 @@ impl Checkpoint {
             .expect("8 bytes");
         let header_len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|_| truncated())?;
         let header_end = 16usize.checked_add(header_len).ok_or_else(truncated)?;
-        if bytes.len() < header_end + 4 {
+        if bytes.len() < header_end.saturating_add(4) {
             return Err(truncated());
         }
         let body = &bytes[..bytes.len() - 4];
@@ -159,7 +160,14 @@ impl Checkpoint {
                 });
             }
         };
-        let need: usize = meta.arrays.iter().map(|(_, n)| n * 4).sum::<usize>() + header_end + 4;
+        // Sizes come from the file: a crafted header must not overflow them.
+        let need = meta.arrays.iter().try_fold(header_end + 4, |acc, (_, n)| {
+            n.checked_mul(4)?.checked_add(acc)
+        });
+        let need = match need {
+            Some(n) => n,
+            None => return Err(CheckpointError::Corrupt(path.into())),
+        };
         if bytes.len() < need {
             return Err(truncated());
         }
@@ -183,8 +191,11 @@ impl Checkpoint {
     }
 
     /// Writes the checkpoint atomically to `path`.
-    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
-        write_atomic(path, &self.to_bytes())
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        write_atomic(path, &self.to_bytes()).map_err(|source| CheckpointError::Io {
+            path: path.display().to_string(),
+            source,
+        })
     }
 
     /// Reads and checks the checkpoint at `path`.

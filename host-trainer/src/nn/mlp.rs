@@ -5,7 +5,6 @@ use std::ops::Range;
 use rand::Rng;
 
 use super::NnError;
-use super::critic::TwinCritic;
 use super::gemm::Gemm;
 use super::layers::{
     Linear, TanhScale, relu_backward, relu_forward, squared_error_backward, squared_error_loss,
@@ -370,11 +369,9 @@ impl MlpActor {
     }
 
     fn adam_step(&mut self, adam: &mut Adam) {
-        if self.split.is_some() {
-            adam.step_two_threads(&mut self.params);
-        } else {
-            adam.step(&mut self.params);
-        }
+        // Data-parallel halves also split the optimiser step between the two threads.
+        let threads = if self.split.is_some() { 2 } else { 1 };
+        adam.step_with(&mut self.params, threads);
     }
 
     /// One regression step onto `target` actions: loss `Σ (actor(obs) − target)² / denom` (the
@@ -401,22 +398,6 @@ impl MlpActor {
         squared_error_backward(pred, target, denom, &mut d_act[..target.len()]);
         self.backward(g, &d_act[..target.len()]);
         self.d_act = d_act;
-        self.adam_step(adam);
-        loss
-    }
-
-    /// One TD3 actor step: loss `-mean Q1(s, actor(s))`, backward through `critic` and the actor,
-    /// one Adam step on the actor only. Returns the loss before the step.
-    pub fn td3_step(
-        &mut self,
-        g: &dyn Gemm,
-        critic: &mut TwinCritic,
-        obs: &[f32],
-        adam: &mut Adam,
-    ) -> f32 {
-        let act = self.forward(g, obs);
-        let (loss, d_act) = critic.actor_loss_grad(g, obs, act);
-        self.backward(g, d_act);
         self.adam_step(adam);
         loss
     }

@@ -193,16 +193,20 @@ impl Adam {
     /// # Panics
     /// If the buffer length differs from the one the optimiser was created for.
     pub fn step(&mut self, params: &mut ParamBuf) {
-        let c = self.advance(params);
-        c.update(&mut params.values, &params.grads, &mut self.m, &mut self.v);
+        self.step_with(params, 1);
     }
 
-    /// [`Adam::step`] with the buffer split between two Rayon threads; bitwise the same result.
+    /// [`Adam::step`] on `threads` cores: with two or more the buffer is split between two Rayon
+    /// threads; bitwise the same result either way, so this is the one place that decides.
     ///
     /// # Panics
     /// As [`Adam::step`].
-    pub fn step_two_threads(&mut self, params: &mut ParamBuf) {
+    pub fn step_with(&mut self, params: &mut ParamBuf, threads: usize) {
         let c = self.advance(params);
+        if threads <= 1 {
+            c.update(&mut params.values, &params.grads, &mut self.m, &mut self.v);
+            return;
+        }
         let half = params.len() / 2;
         let (p1, p2) = params.values.split_at_mut(half);
         let (g1, g2) = params.grads.split_at(half);

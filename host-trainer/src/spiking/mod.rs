@@ -24,7 +24,9 @@ use snn_core::neuron::{Dynamics, NeuronKind, NeuronParams};
 use std::ops::Range;
 
 /// Whether gradients flow through the reset multiplier (1 − S_{t−1}).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum ResetGrad {
     /// Through the reset, as PyTorch autograd does in the reference code (the default).

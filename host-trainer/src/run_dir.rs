@@ -1,0 +1,90 @@
+//! The run folder: the names of its files, atomic writes, and the guard that keeps a new run from
+//! overwriting the logs of an earlier one.
+
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// The resolved configuration of the run.
+pub const CONFIG: &str = "config.toml";
+/// Evaluation log (CSV).
+pub const EVALS: &str = "evals.csv";
+/// Training-metrics log (CSV).
+pub const METRICS: &str = "metrics.csv";
+/// Checkpoint of everything the run needs to continue.
+pub const CHECKPOINT: &str = "checkpoint.bin";
+/// The files a run writes; any of them marks a folder as holding a run.
+pub const RUN_FILES: [&str; 4] = [CONFIG, EVALS, METRICS, CHECKPOINT];
+
+/// Why a folder cannot take a new run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The folder is not empty: it may hold another run's results.
+    #[error(
+        "{dir} is not empty ({found}); continue the run in it with `host-trainer train --resume {dir}`, \
+         choose another folder with --out, or pass --force to replace its run files"
+    )]
+    NotEmpty {
+        /// The folder.
+        dir: String,
+        /// Some of what it holds.
+        found: String,
+    },
+    /// The folder could not be created, listed or cleared.
+    #[error("{0}")]
+    Io(#[from] io::Error),
+}
+
+/// Makes `dir` ready for a new run: created if missing, refused if it holds anything, unless
+/// `force`, which removes only the files a run writes ([`RUN_FILES`]) and leaves the rest.
+pub fn prepare_new_run(dir: &Path, force: bool) -> Result<(), RunDirError> {
+    std::fs::create_dir_all(dir).map_err(|e| with_path(e, "creating", dir))?;
+    if force {
+        for name in RUN_FILES {
+            match std::fs::remove_file(dir.join(name)) {
+                Err(e) if e.kind() != io::ErrorKind::NotFound => {
+                    return Err(with_path(e, "removing", &dir.join(name)).into());
+                }
+                _ => {}
+            }
+        }
+        return Ok(());
+    }
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map_err(|e| with_path(e, "listing", dir))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    if names.is_empty() {
+        return Ok(());
+    }
+    names.sort();
+    let shown = names.iter().take(4).cloned().collect::<Vec<_>>().join(", ");
+    let more = names.len().saturating_sub(4);
+    Err(RunDirError::NotEmpty {
+        dir: dir.display().to_string(),
+        found: if more > 0 {
+            format!("{shown} and {more} more")
+        } else {
+            shown
+        },
+    })
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so readers never see a partial file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let tmp = tmp_path(path);
+    std::fs::write(&tmp, bytes).map_err(|e| with_path(e, "writing", &tmp))?;
+    std::fs::rename(&tmp, path).map_err(|e| with_path(e, "renaming into", path))
+}
+
+fn tmp_path(path: &Path) -> PathBuf {
+    path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ))
+}
+
+/// An I/O error that names what was being done to which path.
+fn with_path(e: io::Error, doing: &str, path: &Path) -> io::Error {
+    io::Error::new(e.kind(), format!("{doing} {}: {e}", path.display()))
+}
