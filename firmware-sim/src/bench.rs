@@ -10,7 +10,7 @@
 use crate::controller::{Controller, ControllerError, Cost};
 use crate::host::HostMcu;
 use crate::qemu::{QemuConfig, QemuMcu};
-use hil_link::KernelChoice;
+use hil_link::Propagation;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snn_core::{ModelSpec, NeuronKind, Q16, WeightFormat};
@@ -97,10 +97,10 @@ pub enum BenchKernel {
 
 impl BenchKernel {
     /// The kernel the request asks for.
-    fn choice(self) -> KernelChoice {
+    fn choice(self) -> Propagation {
         match self {
-            BenchKernel::Dense => KernelChoice::Dense,
-            BenchKernel::Event | BenchKernel::EventDsp => KernelChoice::Event,
+            BenchKernel::Dense => Propagation::Dense,
+            BenchKernel::Event | BenchKernel::EventDsp => Propagation::Event,
         }
     }
 }
@@ -123,7 +123,7 @@ pub struct Row {
     pub shape: Shape,
     /// Weight format.
     pub format: WeightFormat,
-    /// Kernel.
+    /// Propagation.
     pub kernel: BenchKernel,
     /// Model file size in bytes.
     pub model_bytes: usize,

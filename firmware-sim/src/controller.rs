@@ -1,6 +1,6 @@
 //! The interface every controller backend implements, and what it reports.
 
-use hil_link::{FirmwareError, FrameError, KernelChoice, Observation, Status};
+use hil_link::{FirmwareError, FrameError, Observation, Propagation, Status};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -103,6 +103,6 @@ pub trait Controller {
     fn bench(
         &mut self,
         obs_bits: &[i32],
-        kernel: KernelChoice,
+        kernel: Propagation,
     ) -> Result<Inference, ControllerError>;
 }

@@ -3,7 +3,7 @@
 use crate::bench::random_obs;
 use crate::controller::{Controller, ControllerError};
 use crate::qemu::{QemuConfig, QemuMcu};
-use hil_link::{KernelChoice, Observation, Request};
+use hil_link::{Observation, Propagation, Request};
 use object::{Object, ObjectSection};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -91,7 +91,7 @@ pub fn peak_stack(config: &QemuConfig) -> Result<u64, ControllerError> {
     let status = mcu.status()?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x57ac);
     let obs = random_obs(&mut rng, status.obs_dim as usize);
-    for kernel in [KernelChoice::Event, KernelChoice::Dense] {
+    for kernel in [Propagation::Event, Propagation::Dense] {
         mcu.bench(&obs, kernel)?;
     }
     let q16 = heapless::Vec::from_slice(&obs).map_err(|_| ControllerError::TooLarge("obs"))?;

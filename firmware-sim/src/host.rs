@@ -2,10 +2,10 @@
 
 use crate::controller::{Controller, ControllerError, Cost, Inference};
 use hil_link::{
-    ControllerWorkspace, FirmwareError, InferFault, KernelChoice, MAX_OBS, McuState, ModelFault,
-    Observation, PROTOCOL_VERSION, Status,
+    ControllerWorkspace, FirmwareError, InferFault, MAX_OBS, McuState, ModelFault, Observation,
+    PROTOCOL_VERSION, Propagation, Status,
 };
-use snn_core::{AlignedBuf, Counters, FixedActor, Kernel, Q16};
+use snn_core::{AlignedBuf, Counters, FixedActor, Q16};
 use std::time::Instant;
 
 /// A simulated MCU in this process: same model checks, same workspace, same arithmetic.
@@ -27,7 +27,7 @@ impl HostMcu {
         }
     }
 
-    fn run(&mut self, obs_bits: &[i32], kernel: Kernel) -> Result<Inference, ControllerError> {
+    fn run(&mut self, obs_bits: &[i32], kernel: Propagation) -> Result<Inference, ControllerError> {
         if let Some(f) = self.fault {
             return Err(ControllerError::Firmware(FirmwareError::Model(f)));
         }
@@ -86,7 +86,7 @@ impl Controller for HostMcu {
         let mut bits = heapless::Vec::<i32, MAX_OBS>::new();
         obs.to_q16(&mut bits)
             .map_err(|e| ControllerError::Firmware(FirmwareError::Adc(e)))?;
-        let mut inference = self.run(&bits, Kernel::Event)?;
+        let mut inference = self.run(&bits, Propagation::Event)?;
         inference.output_counts.clear();
         Ok(inference)
     }
@@ -94,8 +94,8 @@ impl Controller for HostMcu {
     fn bench(
         &mut self,
         obs_bits: &[i32],
-        kernel: KernelChoice,
+        kernel: Propagation,
     ) -> Result<Inference, ControllerError> {
-        self.run(obs_bits, kernel.into())
+        self.run(obs_bits, kernel)
     }
 }

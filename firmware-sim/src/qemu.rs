@@ -6,7 +6,7 @@
 
 use crate::controller::{Controller, ControllerError, Cost, Inference};
 use hil_link::{
-    FrameReader, KernelChoice, MAX_CHUNK, MAX_FRAME, MAX_OBS, MAX_RAW, Observation, REJECTED_SEQ,
+    FrameReader, MAX_CHUNK, MAX_FRAME, MAX_OBS, MAX_RAW, Observation, Propagation, REJECTED_SEQ,
     Request, Response, Scanned, Status,
 };
 use std::collections::VecDeque;
@@ -497,7 +497,7 @@ impl Controller for QemuMcu {
     fn bench(
         &mut self,
         obs_bits: &[i32],
-        kernel: KernelChoice,
+        kernel: Propagation,
     ) -> Result<Inference, ControllerError> {
         let obs = heapless::Vec::<i32, MAX_OBS>::from_slice(obs_bits)
             .map_err(|_| ControllerError::TooLarge("observation"))?;

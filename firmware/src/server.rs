@@ -13,7 +13,7 @@ use hil_link::{
 };
 #[cfg(not(feature = "embedded-only"))]
 use snn_core::crc32;
-use snn_core::{Counters, FixedActor, Kernel, Model, Q16};
+use snn_core::{Counters, FixedActor, Model, Propagation, Q16};
 
 /// Frames in and out over a [`Transport`], counting the ones that were rejected.
 ///
@@ -226,7 +226,7 @@ fn serve<T: Transport, const F: usize, const R: usize>(
                 cap,
             )),
             RequestView::Sense(obs) => {
-                actor = actor.with_kernel(Kernel::Event);
+                actor = actor.with_kernel(Propagation::Event);
                 inferred =
                     observation(obs, &mut values).and_then(|n| infer(&actor, ws, &values, n));
                 match &inferred {
@@ -241,7 +241,7 @@ fn serve<T: Transport, const F: usize, const R: usize>(
             }
             RequestView::Bench { obs, kernel } => {
                 // One actor switched between kernels: a second copy would double its stack.
-                actor = actor.with_kernel(kernel.into());
+                actor = actor.with_kernel(kernel);
                 let n = q16(obs, &mut values);
                 inferred = infer(&actor, ws, &values, n);
                 match &inferred {

@@ -9,8 +9,9 @@ use crate::adc::AdcError;
 use crate::frame::FrameError;
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
+pub use snn_core::Propagation;
 use snn_core::model::{MAX_ACT, MAX_LAYERS};
-use snn_core::{InferError, Kernel, ModelError};
+use snn_core::{InferError, ModelError};
 
 /// Bumped on any incompatible change of the messages.
 pub const PROTOCOL_VERSION: u16 = 1;
@@ -68,24 +69,6 @@ impl Observation {
     }
 }
 
-/// Accumulation kernel, as on the wire.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum KernelChoice {
-    /// Event-driven rows (the default of the control loop).
-    Event,
-    /// Dense multiply-accumulate (the baseline).
-    Dense,
-}
-
-impl From<KernelChoice> for Kernel {
-    fn from(k: KernelChoice) -> Kernel {
-        match k {
-            KernelChoice::Event => Kernel::Event,
-            KernelChoice::Dense => Kernel::Dense,
-        }
-    }
-}
-
 /// Host → firmware.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Request<'a> {
@@ -97,8 +80,8 @@ pub enum Request<'a> {
     Bench {
         /// Q15.16 observation bits.
         obs: Vec<i32, MAX_OBS>,
-        /// Kernel to run.
-        kernel: KernelChoice,
+        /// Propagation to run.
+        kernel: Propagation,
     },
     /// Starts replacing the model with `len` bytes sent in chunks.
     UploadBegin {

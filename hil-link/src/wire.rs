@@ -11,7 +11,7 @@
 use crate::adc::AdcError;
 use crate::frame::{FrameError, frame_capacity, frame_raw, unframe};
 use crate::msg::{
-    FirmwareError, InferFault, KernelChoice, MAX_OBS, MAX_OUTPUT_COUNTS, McuState, ModelFault,
+    FirmwareError, InferFault, MAX_OBS, MAX_OUTPUT_COUNTS, McuState, ModelFault, Propagation,
     Status, UploadFault,
 };
 
@@ -198,8 +198,8 @@ pub enum RequestView<'a> {
     Bench {
         /// Q15.16 observation bits ([`Varints::i32s`]).
         obs: Varints<'a>,
-        /// Kernel to run.
-        kernel: KernelChoice,
+        /// Propagation to run.
+        kernel: Propagation,
     },
     /// [`crate::Request::UploadBegin`].
     UploadBegin {
@@ -238,8 +238,8 @@ pub fn parse_request(raw: &[u8]) -> Result<RequestView<'_>, FrameError> {
         2 => RequestView::Bench {
             obs: r.seq(MAX_OBS, q16)?,
             kernel: match r.variant(2)? {
-                0 => KernelChoice::Event,
-                _ => KernelChoice::Dense,
+                0 => Propagation::Event,
+                _ => Propagation::Dense,
             },
         },
         3 => RequestView::UploadBegin { len: r.u32()? },

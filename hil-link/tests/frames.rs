@@ -2,7 +2,7 @@
 
 use heapless::Vec;
 use hil_link::{
-    Activity, Actuation, FrameError, FrameReader, KernelChoice, MAX_FRAME, MAX_RAW, Observation,
+    Activity, Actuation, FrameError, FrameReader, MAX_FRAME, MAX_RAW, Observation, Propagation,
     Request, Response, Scanned, decode, encode,
 };
 use proptest::prelude::*;
@@ -25,7 +25,7 @@ fn requests_and_responses_round_trip() {
         sense(&[0, -1, i32::MAX, i32::MIN]),
         Request::Bench {
             obs: Vec::from_slice(&[5, 6]).unwrap(),
-            kernel: KernelChoice::Dense,
+            kernel: Propagation::Dense,
         },
         Request::UploadBegin { len: 123_456 },
         Request::UploadChunk {

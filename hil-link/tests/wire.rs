@@ -4,9 +4,9 @@ use heapless::Vec;
 use hil_link::adc::AdcError;
 use hil_link::wire::{ObservationView, Reply, RequestView, Varints, parse_request, write_reply};
 use hil_link::{
-    Activity, Actuation, BenchReport, FirmwareError, FrameError, InferFault, KernelChoice, MAX_OBS,
-    MAX_OUTPUT_COUNTS, MAX_POPULATIONS, McuState, ModelFault, Observation, Request, Response,
-    Status, UploadFault,
+    Activity, Actuation, BenchReport, FirmwareError, FrameError, InferFault, MAX_OBS,
+    MAX_OUTPUT_COUNTS, MAX_POPULATIONS, McuState, ModelFault, Observation, Propagation, Request,
+    Response, Status, UploadFault,
 };
 use proptest::prelude::*;
 
@@ -91,9 +91,9 @@ fn request() -> impl Strategy<Value = Request<'static>> {
         (obs_values(40), any::<bool>()).prop_map(|(obs, d)| Request::Bench {
             obs,
             kernel: if d {
-                KernelChoice::Dense
+                Propagation::Dense
             } else {
-                KernelChoice::Event
+                Propagation::Event
             },
         }),
         any::<u32>().prop_map(|len| Request::UploadBegin { len }),
@@ -337,7 +337,7 @@ fn capacities_hold_the_longest_messages() {
     let requests = [
         Request::Bench {
             obs: Vec::from_slice(&big).unwrap(),
-            kernel: KernelChoice::Dense,
+            kernel: Propagation::Dense,
         },
         Request::Sense(Observation::Q16(Vec::from_slice(&big).unwrap())),
         Request::Sense(Observation::Adc {

@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use snn_core::network::Numeric;
 use snn_core::{
-    Actor, AlignedBuf, Counters, F32Path, FixedPath, Kernel, NeuronKind, Q16, WeightFormat,
+    Actor, AlignedBuf, Counters, F32Path, FixedPath, NeuronKind, Propagation, Q16, WeightFormat,
     Workspace,
 };
 use std::hint::black_box;
@@ -66,12 +66,12 @@ fn main() {
                 let rows: Vec<(&str, f64, f64, Counters)> = if format == WeightFormat::F32 {
                     let ev = Actor::<F32Path>::new(&m).unwrap();
                     let (te, c) = time(&ev, &obs, act);
-                    let (td, _) = time(&ev.clone().with_kernel(Kernel::Dense), &obs, act);
+                    let (td, _) = time(&ev.clone().with_kernel(Propagation::Dense), &obs, act);
                     vec![("f32", td, te, c)]
                 } else {
                     let ev = Actor::<FixedPath>::new(&m).unwrap();
                     let (te, c) = time(&ev, &obs_q, act);
-                    let (td, _) = time(&ev.clone().with_kernel(Kernel::Dense), &obs_q, act);
+                    let (td, _) = time(&ev.clone().with_kernel(Propagation::Dense), &obs_q, act);
                     vec![("fixed", td, te, c)]
                 };
                 for (path, td, te, c) in rows {

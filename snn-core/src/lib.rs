@@ -35,7 +35,7 @@ pub use crc::crc32;
 pub use energy::{Energy, EnergyModel};
 pub use model::{Aligned, Model, ModelError, Provenance, WeightFormat};
 pub use network::{
-    Actor, Counters, F32Actor, F32Path, FixedActor, FixedPath, InferError, Kernel, Workspace,
+    Actor, Counters, F32Actor, F32Path, FixedActor, FixedPath, InferError, Propagation, Workspace,
 };
 pub use neuron::{Dynamics, NeuronKind, NeuronParams};
 pub use scalar::{Q16, Scalar};

@@ -11,9 +11,9 @@ use crate::model::{Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
 use crate::neuron::{Dynamics, NeuronKind, encoder_step};
 use crate::scalar::{Q16, Q16_FRAC, Scalar};
 
-/// How presynaptic spikes are turned into input currents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Kernel {
+/// How presynaptic spikes are turned into input currents (also carried in hil-link's requests).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Propagation {
     /// Only neurons that spiked touch memory: add their weight rows (the default).
     Event,
     /// Multiply-accumulate over every synapse, spiking or not (the baseline).
@@ -515,7 +515,7 @@ pub struct Actor<'m, 'b, N: Numeric> {
     dynamics: Dynamics<N::S>,
     enc_threshold: N::S,
     bounds: Bounds<N::S>,
-    kernel: Kernel,
+    kernel: Propagation,
     plans: [N::Plan; MAX_LAYERS],
 }
 
@@ -547,13 +547,13 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
             dynamics: Dynamics::new(&h.neuron),
             enc_threshold: N::constant(h.enc_threshold),
             bounds,
-            kernel: Kernel::Event,
+            kernel: Propagation::Event,
             plans,
         })
     }
 
     /// The same actor with another accumulation kernel (results are identical).
-    pub fn with_kernel(mut self, kernel: Kernel) -> Self {
+    pub fn with_kernel(mut self, kernel: Propagation) -> Self {
         self.kernel = kernel;
         self
     }
@@ -639,8 +639,8 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                 let acc = &mut acc[..n];
                 let plan = &self.plans[l];
                 match self.kernel {
-                    Kernel::Event => N::sum_rows(layer, plan, &cur[..n_in], acc),
-                    Kernel::Dense => {
+                    Propagation::Event => N::sum_rows(layer, plan, &cur[..n_in], acc),
+                    Propagation::Dense => {
                         acc.fill(N::ACC_ZERO);
                         let flags = &mut flags[..layer.inputs];
                         flags.fill(0);

@@ -13,7 +13,7 @@
 //! with fan-in ≤ 256 passes whatever its weights; i16 weights pass only when they are small or
 //! sparse enough.
 //!
-//! # Kernel
+//! # Propagation
 //!
 //! Neurons are taken in blocks of 8 (then 4) whose packed sums stay in registers while the loop
 //! runs over the spike list: per spike, one row address and two (i8) or four (i16) word loads

@@ -6,7 +6,7 @@ use common::{random_obs, random_spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use snn_core::{
-    AlignedBuf, Counters, F32Actor, F32Path, FixedActor, FixedPath, Kernel, NeuronKind, Q16,
+    AlignedBuf, Counters, F32Actor, F32Path, FixedActor, FixedPath, NeuronKind, Propagation, Q16,
     WeightFormat, Workspace,
 };
 
@@ -145,7 +145,7 @@ fn event_and_dense_kernels_give_identical_results() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut ws = Box::new(Workspace::<F32Path, STATE, WIDTH>::new());
         let ev = F32Actor::new(&m).unwrap();
-        let de = F32Actor::new(&m).unwrap().with_kernel(Kernel::Dense);
+        let de = F32Actor::new(&m).unwrap().with_kernel(Propagation::Dense);
         for _ in 0..20 {
             let obs = random_obs(&mut rng, 11);
             let (mut a, mut b) = ([0f32; 3], [0f32; 3]);
@@ -158,7 +158,7 @@ fn event_and_dense_kernels_give_identical_results() {
         if format != WeightFormat::F32 {
             let mut ws = Box::new(Workspace::<FixedPath, STATE, WIDTH>::new());
             let ev = FixedActor::new(&m).unwrap();
-            let de = FixedActor::new(&m).unwrap().with_kernel(Kernel::Dense);
+            let de = FixedActor::new(&m).unwrap().with_kernel(Propagation::Dense);
             for _ in 0..20 {
                 let obs: Vec<Q16> = random_obs(&mut rng, 11)
                     .iter()

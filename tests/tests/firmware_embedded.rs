@@ -5,7 +5,7 @@
 use firmware_sim::bench::{HOPPER, observations, random_spec};
 use firmware_sim::footprint::{footprint, peak_stack};
 use firmware_sim::{Controller, Cost, HostMcu, QemuConfig, QemuMcu};
-use hil_link::{KernelChoice, Observation};
+use hil_link::{Observation, Propagation};
 use snn_core::WeightFormat;
 use std::path::PathBuf;
 
@@ -52,7 +52,7 @@ fn embedded_hopper_i8_matches_the_host_bit_for_bit() {
     let mut insns = Vec::new();
     // The bench's observations (seed 7, 20 samples), so the median is comparable with its rows.
     for (i, obs) in observations(7, 20, HOPPER.obs).into_iter().enumerate() {
-        for kernel in [KernelChoice::Event, KernelChoice::Dense] {
+        for kernel in [Propagation::Event, Propagation::Dense] {
             let (got, want) = (
                 qemu.bench(&obs, kernel).unwrap(),
                 host.bench(&obs, kernel).unwrap(),
@@ -67,7 +67,7 @@ fn embedded_hopper_i8_matches_the_host_bit_for_bit() {
                 ),
                 "observation {i}, {kernel:?}"
             );
-            if let (KernelChoice::Event, Cost::Instructions(n)) = (kernel, got.cost) {
+            if let (Propagation::Event, Cost::Instructions(n)) = (kernel, got.cost) {
                 insns.push(n);
             }
         }

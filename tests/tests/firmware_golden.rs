@@ -4,7 +4,7 @@
 //! build time, the others are uploaded over the link, lif_i16_v2 as a version-2 file.
 
 use firmware_sim::{Controller, QemuConfig, QemuMcu};
-use hil_link::{KernelChoice, McuState, Observation};
+use hil_link::{McuState, Observation, Propagation};
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -36,7 +36,7 @@ fn start() -> QemuMcu {
 fn check(mcu: &mut QemuMcu, name: &str, cases: &[Value]) {
     for (i, case) in cases.iter().enumerate() {
         let obs: Vec<i32> = ints(&case["obs_bits"]);
-        for kernel in [KernelChoice::Event, KernelChoice::Dense] {
+        for kernel in [Propagation::Event, Propagation::Dense] {
             let got = mcu.bench(&obs, kernel).unwrap();
             let what = format!("{name} case {i} {kernel:?}");
             assert_eq!(
