@@ -59,7 +59,7 @@ fn train(args: &TrainArgs) -> anyhow::Result<()> {
             eprintln!("\nsecond Ctrl-C: exiting without a checkpoint");
             std::process::exit(130);
         }
-        eprintln!("\nCtrl-C: checkpointing at the end of this episode (Ctrl-C again to quit now)");
+        eprintln!("\nCtrl-C: checkpointing after this update (Ctrl-C again to quit now)");
     })
     .context("installing the Ctrl-C handler")?;
     let ctl = RunControl {

@@ -48,9 +48,9 @@ pub enum Progress {
 pub struct RunControl<'a> {
     /// What to show while training.
     pub progress: Progress,
-    /// Set (e.g. by Ctrl-C) to checkpoint at the next episode end and stop.
+    /// Set (e.g. by Ctrl-C or a scheduler's signal) to checkpoint after the current update and stop.
     pub stop: &'a AtomicBool,
-    /// Stop at the first checkpoint after this many env steps (simulates an interruption).
+    /// Checkpoint and stop after this many env steps, mid-episode (simulates an interruption).
     pub halt_after: Option<u64>,
     /// Start a new run in a folder that is not empty, replacing its run files.
     pub force: bool,
@@ -208,6 +208,7 @@ fn run_loop<A: Actor>(
                 evals: Vec::new(),
                 metrics: Vec::new(),
                 interval: IntervalSums::default(),
+                episode: None,
             };
             do_eval(&mut td3, 0, &mut st.evals)?;
             st
@@ -228,18 +229,32 @@ fn run_loop<A: Actor>(
     let mut eval_start = (Instant::now(), st.t);
     let (mut train_time, mut trained) = (0f64, 0u64);
     let mut interrupted = false;
+    if let Some(ep) = &st.episode {
+        // Resumed mid-episode (after a signal): continue that episode where it stopped.
+        env.restore_episode(ep)?;
+        obs = to_f32(&ep.obs);
+        episode_steps = ep.elapsed_steps;
+        need_reset = false;
+    }
     while st.t < total {
+        // A stop request is honoured at the next update boundary, mid-episode if need be: the
+        // checkpoint then carries the episode, so the continuation is exact.
+        if ctl.stop.load(Ordering::Relaxed) || ctl.halt_after.is_some_and(|h| st.t >= h) {
+            st.episode = if need_reset {
+                None
+            } else {
+                env.episode_state()
+            };
+            snapshot(cfg, &td3, &st).save(&ck_path)?;
+            interrupted = true;
+            break;
+        }
         if need_reset {
-            // Checkpoints sit at episode boundaries, where the env holds no state worth saving.
-            let halt =
-                ctl.stop.load(Ordering::Relaxed) || ctl.halt_after.is_some_and(|h| st.t >= h);
-            if st.t >= next_checkpoint || halt {
+            // Periodic checkpoints sit at episode boundaries, where the env holds nothing to save.
+            if st.t >= next_checkpoint {
+                st.episode = None;
                 snapshot(cfg, &td3, &st).save(&ck_path)?;
                 next_checkpoint = (st.t / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
-                if halt {
-                    interrupted = true;
-                    break;
-                }
             }
             obs = to_f32(&env.reset(Some(st.rng.random())));
             episode_steps = 0;
@@ -309,6 +324,7 @@ fn run_loop<A: Actor>(
         }
     }
     if !interrupted {
+        st.episode = None;
         snapshot(cfg, &td3, &st).save(&ck_path)?;
     }
     report.bar.finish();

@@ -26,6 +26,13 @@ fn sample() -> Checkpoint {
             evals: Vec::new(),
             metrics: Vec::new(),
             replay: [10, 5, 5],
+            episode: Some(mujoco_tasks::EpisodeState {
+                env: "Hopper-v4".into(),
+                physics: vec![0.5, -1.25, 3.0],
+                elapsed_steps: 17,
+                obs: vec![0.1; 11],
+                step_start: 0.25,
+            }),
             adam: vec![("actor".into(), 3)],
             arrays,
         },

@@ -101,6 +101,14 @@ pub enum EnvError {
     /// `step` was called before the first `reset` or `set_state` (gymnasium's `ResetNeeded`).
     #[error("{0}: step called before reset")]
     ResetNeeded(&'static str),
+    /// A saved episode does not belong to this env or is damaged.
+    #[error("{env}: cannot continue the saved episode: {reason}")]
+    EpisodeState {
+        /// Environment id.
+        env: &'static str,
+        /// What does not fit.
+        reason: String,
+    },
     /// MuJoCo rejected the embedded model; only possible with a wrong libmujoco.
     #[error("{env}: loading the model failed: {message}")]
     Model {
@@ -193,6 +201,24 @@ impl StepResult {
     }
 }
 
+/// An episode in progress, enough to continue it exactly: MuJoCo's full integration state (time,
+/// qpos, qvel, actuator state, the solver's warm start, …), the steps taken and the observation.
+/// The reset-noise generator is not part of it: the next reset after a restore must be seeded.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeState {
+    /// Gymnasium id of the env it came from.
+    pub env: String,
+    /// `mj_getState(mjSTATE_INTEGRATION)`.
+    pub physics: Vec<f64>,
+    /// Steps since the episode's reset.
+    pub elapsed_steps: usize,
+    /// The latest observation.
+    pub obs: Vec<f64>,
+    /// What the next step reads before stepping from MuJoCo's derived quantities, which the
+    /// physics state does not hold (Ant's torso x, one substep old as in gymnasium).
+    pub step_start: f64,
+}
+
 /// A Gymnasium-style environment; one per thread.
 pub trait Env: Send {
     /// Gymnasium id, e.g. `"Hopper-v4"`.
@@ -230,6 +256,11 @@ pub trait Env: Send {
     fn qvel(&self) -> &[f64];
     /// The latest observation (of the last reset or step).
     fn obs(&self) -> &[f64];
+    /// The episode in progress (`None` before the first reset), e.g. for a checkpoint mid-episode.
+    fn episode_state(&self) -> Option<EpisodeState>;
+    /// Continues a saved episode: the next [`Env::step`] returns what it would have returned
+    /// had the episode never been interrupted.
+    fn restore_episode(&mut self, state: &EpisodeState) -> Result<(), EnvError>;
     /// Writes the latest observation narrowed to f32 into `out` (length `obs_dim`), without allocating.
     fn write_obs_f32(&self, out: &mut [f32]) {
         for (o, &x) in out.iter_mut().zip(self.obs()) {

@@ -2,12 +2,14 @@
 
 use std::sync::Once;
 
-use mujoco_rs::prelude::{MjData, MjModel, install_logging_hook, log_config, set_log_config};
+use mujoco_rs::prelude::{
+    MjData, MjModel, MjtState, install_logging_hook, log_config, set_log_config,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, Uniform};
 
-use super::{Env, EnvError, EnvOptions, MAX_EPISODE_STEPS, StepResult};
+use super::{Env, EnvError, EnvOptions, EpisodeState, MAX_EPISODE_STEPS, StepResult};
 
 /// MuJoCo data owning its model.
 pub(crate) type Data = MjData<Box<MjModel>>;
@@ -71,6 +73,8 @@ pub struct MujocoEnv<T: Task> {
     rng: Option<ChaCha8Rng>,
     elapsed_steps: usize,
     started: bool,
+    /// The next step's start value from a restored episode, in place of reading it off `data`.
+    restored_start: Option<f64>,
 }
 
 /// Sends MuJoCo's messages to the `log` crate, so that no MUJOCO_LOG.TXT lands in the working
@@ -121,6 +125,7 @@ impl<T: Task> MujocoEnv<T> {
             obs: Vec::with_capacity(obs_dim),
             rng: None,
             elapsed_steps: 0,
+            restored_start: None,
             started: false,
         })
     }
@@ -139,6 +144,7 @@ impl<T: Task> MujocoEnv<T> {
         self.data.forward();
         self.elapsed_steps = 0;
         self.started = true;
+        self.restored_start = None;
         self.refresh_obs();
         self.obs.clone()
     }
@@ -266,7 +272,10 @@ impl<T: Task> Env for MujocoEnv<T> {
                 value: action[index],
             });
         }
-        let before = self.task.before_step(&self.data);
+        let before = match self.restored_start.take() {
+            Some(b) => b,
+            None => self.task.before_step(&self.data),
+        };
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(action) {
             *c = f64::from(a);
         }
@@ -310,4 +319,56 @@ impl<T: Task> Env for MujocoEnv<T> {
     fn obs(&self) -> &[f64] {
         &self.obs
     }
+
+    fn episode_state(&self) -> Option<EpisodeState> {
+        self.started.then(|| EpisodeState {
+            env: T::NAME.to_string(),
+            physics: self.data.state(INTEGRATION).into_vec(),
+            elapsed_steps: self.elapsed_steps,
+            obs: self.obs.clone(),
+            step_start: self
+                .restored_start
+                .unwrap_or_else(|| self.task.before_step(&self.data)),
+        })
+    }
+
+    fn restore_episode(&mut self, state: &EpisodeState) -> Result<(), EnvError> {
+        let bad = |reason: String| EnvError::EpisodeState {
+            env: T::NAME,
+            reason,
+        };
+        if state.env != T::NAME {
+            return Err(bad(format!("it was saved from {}", state.env)));
+        }
+        let size = self.data.model().state_size(INTEGRATION);
+        if state.physics.len() != size || state.obs.len() != self.obs_low.len() {
+            return Err(bad(format!(
+                "{} physics and {} observation values, expected {size} and {}",
+                state.physics.len(),
+                state.obs.len(),
+                self.obs_low.len()
+            )));
+        }
+        let values = state.physics.iter().chain(&state.obs);
+        if values.chain([&state.step_start]).any(|x| !x.is_finite()) {
+            return Err(bad("it holds a value that is not finite".into()));
+        }
+        if state.elapsed_steps >= MAX_EPISODE_STEPS {
+            return Err(bad(format!(
+                "{} steps taken, the episode was over",
+                state.elapsed_steps
+            )));
+        }
+        self.data
+            .set_state(&state.physics, INTEGRATION)
+            .map_err(|e| bad(e.to_string()))?;
+        self.elapsed_steps = state.elapsed_steps;
+        self.obs.clone_from(&state.obs);
+        self.started = true;
+        self.restored_start = Some(state.step_start);
+        Ok(())
+    }
 }
+
+/// Everything `mj_step` reads: time, qpos, qvel, act, warm start, controls, mocap, user data.
+const INTEGRATION: u32 = MjtState::mjSTATE_INTEGRATION as u32;

@@ -81,6 +81,9 @@ pub struct Meta {
     pub metrics: Vec<MetricRow>,
     /// Replay: capacity, length, next write position.
     pub replay: [usize; 3],
+    /// The episode in progress, for a checkpoint taken mid-episode (absent in older files).
+    #[serde(default)]
+    pub episode: Option<mujoco_tasks::EpisodeState>,
     /// Optimiser steps by name.
     pub adam: Vec<(String, u64)>,
     /// Names and lengths of the arrays that follow the header.

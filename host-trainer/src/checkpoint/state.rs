@@ -7,6 +7,7 @@ use crate::logs::{EvalRow, IntervalSums, MetricRow};
 use crate::nn::Adam;
 use crate::replay_buffer::ReplayBuffer;
 use crate::td3::{Actor, Target, Td3};
+use mujoco_tasks::EpisodeState;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -24,6 +25,8 @@ pub struct RunState {
     pub metrics: Vec<MetricRow>,
     /// Sums of the current logging interval.
     pub interval: IntervalSums,
+    /// The episode in progress when the checkpoint was taken mid-episode.
+    pub episode: Option<EpisodeState>,
 }
 
 fn adam_arrays<'a>(
@@ -73,6 +76,7 @@ pub fn snapshot<A: Actor>(cfg: &TrainConfig, td3: &Td3<A>, st: &RunState) -> Che
             evals: st.evals.clone(),
             metrics: st.metrics.clone(),
             replay: [st.replay.capacity(), len, next],
+            episode: st.episode.clone(),
             adam: steps,
             arrays: arrays.iter().map(|(n, a)| (n.clone(), a.len())).collect(),
         },
@@ -160,5 +164,6 @@ pub fn restore<A: Actor>(ck: &Checkpoint, td3: &mut Td3<A>) -> Result<RunState, 
         evals: m.evals.clone(),
         metrics: m.metrics.clone(),
         interval: m.interval,
+        episode: m.episode.clone(),
     })
 }
