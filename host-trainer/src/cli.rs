@@ -81,6 +81,31 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Run a sweep plan (tasks × methods × seeds) here or on a Slurm cluster, or show its state.
+    ///
+    /// Idempotent: finished runs are skipped and interrupted ones resume from their checkpoint,
+    /// so the same command after a crash, a Ctrl-C or a reboot completes what is missing.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Sweep(Box<SweepArgs>),
+    /// The paper's Table 1 from run folders (or folders of runs, e.g. a sweep's output).
+    ///
+    /// Per task × method the max average return, mean ± std over seeds; APG against the
+    /// baseline; IQM of normalised scores and the probability of improvement over the baseline
+    /// with stratified-bootstrap 95 % intervals (the definitions are printed with the table).
+    Table {
+        /// Run folders or folders of runs.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Baseline method for APG, normalisation and the probability of improvement.
+        #[arg(long, default_value = "td3")]
+        baseline: String,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = TableFormat::Md)]
+        format: TableFormat,
+        /// Bootstrap resamples (rliable's default is 50,000).
+        #[arg(long, default_value_t = 50_000)]
+        resamples: usize,
+    },
     /// Replay a start state and actions on an env and print one JSON line per step.
     ///
     /// FILE holds {"qpos": [...], "qvel": [...], "actions": [[...], ...], "options": {...}}
@@ -94,6 +119,95 @@ pub enum Command {
         /// The JSON input file.
         #[arg(long)]
         input: PathBuf,
+    },
+}
+
+/// Output format of `table`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TableFormat {
+    /// Markdown, the paper's layout.
+    Md,
+    /// One row per task and method.
+    Csv,
+    /// Everything, machine-readable.
+    Json,
+}
+
+/// Where a sweep's runs execute.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Executor {
+    /// Child processes on this machine.
+    Local,
+    /// One Slurm job array.
+    Slurm,
+}
+
+/// `sweep PLAN [flags]`, or one of its subcommands.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// A subcommand instead of running a plan.
+    #[command(subcommand)]
+    pub action: Option<SweepAction>,
+    /// The plan (TOML), e.g. plans/paper-table1.toml.
+    #[arg(required = true)]
+    pub plan: Option<PathBuf>,
+    /// List the runs with their state and commands; run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Where the runs execute.
+    #[arg(long, value_enum, default_value_t = Executor::Local)]
+    pub executor: Executor,
+    /// Runs at once (local; default: cores / threads-per-run).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Threads per run (Slurm: cpus-per-task).
+    #[arg(long, default_value_t = 1)]
+    pub threads_per_run: usize,
+    /// Slurm: write the job-array script but do not submit it.
+    #[arg(long)]
+    pub no_submit: bool,
+    /// Slurm partition (overrides the plan's).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm account.
+    #[arg(long)]
+    pub account: Option<String>,
+    /// Slurm QOS.
+    #[arg(long)]
+    pub qos: Option<String>,
+    /// Slurm time limit per array task, e.g. 48:00:00.
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Slurm memory per array task, e.g. 8G.
+    #[arg(long)]
+    pub mem: Option<String>,
+    /// Slurm array tasks running at once.
+    #[arg(long)]
+    pub max_parallel: Option<usize>,
+    /// Extra `#SBATCH` line, e.g. --sbatch=--constraint=avx2 (repeatable).
+    #[arg(long = "sbatch", allow_hyphen_values = true)]
+    pub sbatch: Vec<String>,
+}
+
+/// Subcommands of `sweep`.
+#[derive(Debug, Subcommand)]
+pub enum SweepAction {
+    /// A table of a sweep folder's runs: pending, running, interrupted, failed, done; step; best return.
+    Status {
+        /// The sweep's output folder.
+        dir: PathBuf,
+    },
+    /// Run (or resume) one run of a plan; what the executors start (exit 75: checkpointed on a signal).
+    #[command(hide = true)]
+    RunOne {
+        /// The plan.
+        plan: PathBuf,
+        /// The run's position in the plan.
+        #[arg(long)]
+        index: usize,
+        /// Threads for the run.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
     },
 }
 

@@ -1,5 +1,6 @@
 //! The training configuration: every hyper-parameter, with the paper's defaults per neuron kind.
 
+use crate::method::Method;
 use crate::spiking::ResetGrad;
 use crate::td3::{Hyper, ProxyLoss};
 use serde::{Deserialize, Serialize};
@@ -283,18 +284,9 @@ impl TrainConfig {
         })
     }
 
-    /// Short method name, e.g. `pt-lif`, `lif`, `ann`, `pn-ann`.
+    /// The method's name, e.g. `pt-lif`, `lif`, `td3`, `pn-ann` ([`Method::name`]).
     pub fn method(&self) -> String {
-        method_name(self.actor, self.target)
-    }
-}
-
-/// `pt-lif`, `lif` (vanilla), `ann` (TD3), `pn-ann` (proxy target on an ANN actor).
-pub fn method_name(actor: ActorKind, target: TargetKind) -> String {
-    match (actor, target) {
-        (ActorKind::Ann, TargetKind::Proxy) => "pn-ann".into(),
-        (a, TargetKind::Proxy) => format!("pt-{}", a.name()),
-        (a, TargetKind::Polyak) => a.name().into(),
+        Method::of(self.actor, self.target).name().to_string()
     }
 }
 

@@ -19,7 +19,8 @@ use snn_core::WeightFormat;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use cli::{Cli, Command, TrainArgs};
+use cli::{Cli, Command, Executor, SweepAction, SweepArgs, TableFormat, TrainArgs};
+use host_trainer::sweep::{self, Plan};
 
 /// One output line of `env-replay`.
 #[derive(Serialize)]
@@ -134,6 +135,157 @@ fn write_json_report(path: &Path, r: &export::ExportReport) -> anyhow::Result<()
     Ok(())
 }
 
+/// `sweep run-one`: scheduler signals (USR1 ahead of a time limit, TERM at preemption) and
+/// Ctrl-C all ask for a checkpoint after the current update; exit 75 then says "requeue me".
+fn sweep_run_one(plan: &Path, index: usize, threads: usize) -> anyhow::Result<()> {
+    let plan = Plan::load(plan)?;
+    let run = plan.runs.get(index).with_context(|| {
+        format!(
+            "{} has {} runs; there is no run {index}",
+            plan.path.display(),
+            plan.runs.len()
+        )
+    })?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [
+        signal_hook::consts::SIGUSR1,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGINT,
+    ] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    println!(
+        "{}: {} on {}, seed {}",
+        run.id,
+        run.method.name(),
+        run.task,
+        run.seed
+    );
+    match sweep::run_one(&plan, run, threads, &stop)? {
+        sweep::Outcome::AlreadyDone => println!("{}: already done", run.id),
+        sweep::Outcome::Finished => println!("{}: done", run.id),
+        sweep::Outcome::Stopped => {
+            println!(
+                "{}: checkpointed on a signal; exiting {}",
+                run.id,
+                sweep::EXIT_REQUEUE
+            );
+            std::process::exit(sweep::EXIT_REQUEUE);
+        }
+    }
+    Ok(())
+}
+
+fn sweep_cmd(args: &SweepArgs) -> anyhow::Result<()> {
+    match &args.action {
+        Some(SweepAction::Status { dir }) => {
+            let runs = sweep::sweep_status(dir)
+                .with_context(|| format!("reading the sweep folder {}", dir.display()))?;
+            print!("{}", sweep::status_table(&runs));
+            return Ok(());
+        }
+        Some(SweepAction::RunOne {
+            plan,
+            index,
+            threads,
+        }) => return sweep_run_one(plan, *index, *threads),
+        None => {}
+    }
+    let path = args.plan.as_deref().context("a plan file is needed")?;
+    let plan = Plan::load(path)?;
+    let exe = std::env::current_exe().context("locating the host-trainer binary")?;
+    let threads = args.threads_per_run.max(1);
+    if args.dry_run {
+        println!("| # | run | state | step | command |\n|---|---|---|---|---|");
+        for (i, r) in plan.runs.iter().enumerate() {
+            let st = sweep::run_status(&r.id, &r.config.out);
+            println!(
+                "| {i} | {} | {} | {} | `{} sweep run-one {} --index {i} --threads {threads}` |",
+                r.id,
+                st.state.name(),
+                st.step,
+                exe.display(),
+                path.display()
+            );
+        }
+        println!("\n{} runs into {}", plan.runs.len(), plan.out.display());
+        return Ok(());
+    }
+    match args.executor {
+        Executor::Local => {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let jobs = args.jobs.unwrap_or((cores / threads).max(1));
+            let stop = Arc::new(AtomicBool::new(false));
+            let handler = Arc::clone(&stop);
+            ctrlc::set_handler(move || {
+                handler.store(true, Ordering::Relaxed);
+                eprintln!(
+                    "\nCtrl-C: the running runs checkpoint and stop; the same command resumes them"
+                );
+            })
+            .context("installing the Ctrl-C handler")?;
+            let start = std::time::Instant::now();
+            let s = sweep::local::run_local(&plan, path, &exe, jobs, threads, &stop)?;
+            println!(
+                "sweep: {} finished, {} skipped (done before), {} stopped, {} failed in {:.1} min",
+                s.finished,
+                s.skipped,
+                s.stopped,
+                s.failed,
+                start.elapsed().as_secs_f64() / 60.0
+            );
+            if s.failed > 0 {
+                anyhow::bail!(
+                    "{} run(s) failed: `host-trainer sweep status {}`",
+                    s.failed,
+                    plan.out.display()
+                );
+            }
+            Ok(())
+        }
+        Executor::Slurm => {
+            let mut settings = plan.slurm.clone();
+            let pick = |a: &Option<String>, b: &mut Option<String>| {
+                if a.is_some() {
+                    b.clone_from(a);
+                }
+            };
+            pick(&args.partition, &mut settings.partition);
+            pick(&args.account, &mut settings.account);
+            pick(&args.qos, &mut settings.qos);
+            pick(&args.time, &mut settings.time);
+            pick(&args.mem, &mut settings.mem);
+            if args.max_parallel.is_some() {
+                settings.max_parallel = args.max_parallel;
+            }
+            settings.extra.extend(args.sbatch.iter().cloned());
+            let Some(job) = sweep::slurm::write_array_job(&plan, &exe, threads, &settings)? else {
+                println!("every run of {} is done", path.display());
+                return Ok(());
+            };
+            println!(
+                "wrote {} ({} array tasks)",
+                job.script.display(),
+                job.indices.len()
+            );
+            if args.no_submit {
+                println!(
+                    "not submitted (--no-submit): sbatch {}",
+                    job.script.display()
+                );
+            } else {
+                let id = sweep::slurm::submit(&job)?;
+                println!(
+                    "submitted job array {id}; follow it with `host-trainer sweep status {}`",
+                    plan.out.display()
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
 fn print_returns(r: &export::ModelReturns, episodes: usize) {
     let ((fm, fs), (qm, qs)) = r.summary();
     println!("f32 actor:         return {fm:.1} ± {fs:.1} over {episodes} episodes");
@@ -198,6 +350,27 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::EnvReplay { env, input }) => env_replay(&env, &input),
         Some(Command::Train(args)) => train(&args),
+        Some(Command::Sweep(args)) => sweep_cmd(&args),
+        Some(Command::Table {
+            runs,
+            baseline,
+            format,
+            resamples,
+        }) => {
+            let base = host_trainer::method::Method::from_name(&baseline)
+                .with_context(|| format!("unknown baseline method {baseline:?}"))?;
+            let boot = host_trainer::stats::BootstrapConfig {
+                resamples,
+                ..Default::default()
+            };
+            let t = host_trainer::table::table(&runs, base, &boot)?;
+            match format {
+                TableFormat::Md => print!("{}", t.markdown()),
+                TableFormat::Csv => print!("{}", t.csv()),
+                TableFormat::Json => println!("{}", serde_json::to_string_pretty(&t)?),
+            }
+            Ok(())
+        }
         Some(Command::Eval {
             run,
             model,

@@ -104,7 +104,10 @@ fn interrupted_and_resumed_runs_equal_uninterrupted_ones() {
         let first = train(&short(actor, target, &cut), &ctl(&stop, Some(1_100))).unwrap();
         assert!(first.interrupted && first.steps < full.steps);
         let halted = Checkpoint::load(&cut.join(CHECKPOINT)).unwrap();
-        assert_eq!(halted.meta.t, 1_100, "{actor:?}: stops right after the step asked");
+        assert_eq!(
+            halted.meta.t, 1_100,
+            "{actor:?}: stops right after the step asked"
+        );
         assert!(
             halted.meta.episode.is_some(),
             "{actor:?}: the halt should fall mid-episode, so that path is what this test checks"

@@ -1,0 +1,79 @@
+//! Named methods: the rows of the paper's tables as presets of actor and target.
+
+use crate::config::{ActorKind, TargetKind};
+
+/// A method of the paper's Table 1 (or a control), by the name sweeps and tables use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// TD3 with an ANN actor and its Polyak target.
+    Td3,
+    /// Proxy target on an ANN actor (the paper's Fig. 5(b) control).
+    PnAnn,
+    /// Vanilla spiking actor, LIF neurons, Polyak target.
+    Lif,
+    /// Vanilla spiking actor, CLIF neurons (the pop-SAN row's neuron), Polyak target.
+    Clif,
+    /// Vanilla spiking actor, DN neurons (the MDC-SAN row's neuron), Polyak target.
+    Dn,
+    /// Proxy target, LIF neurons.
+    PtLif,
+    /// Proxy target, CLIF neurons.
+    PtClif,
+    /// Proxy target, DN neurons.
+    PtDn,
+}
+
+impl Method {
+    /// Every method, in the paper's table order.
+    pub const ALL: [Method; 8] = [
+        Method::Td3,
+        Method::PnAnn,
+        Method::Lif,
+        Method::Clif,
+        Method::Dn,
+        Method::PtLif,
+        Method::PtClif,
+        Method::PtDn,
+    ];
+
+    /// The name used in plans, run ids and tables.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Method::Td3 => "td3",
+            Method::PnAnn => "pn-ann",
+            Method::Lif => "lif",
+            Method::Clif => "clif",
+            Method::Dn => "dn",
+            Method::PtLif => "pt-lif",
+            Method::PtClif => "pt-clif",
+            Method::PtDn => "pt-dn",
+        }
+    }
+
+    /// The method called `name`, if there is one.
+    pub fn from_name(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// The actor and target the preset trains.
+    pub const fn preset(self) -> (ActorKind, TargetKind) {
+        match self {
+            Method::Td3 => (ActorKind::Ann, TargetKind::Polyak),
+            Method::PnAnn => (ActorKind::Ann, TargetKind::Proxy),
+            Method::Lif => (ActorKind::Lif, TargetKind::Polyak),
+            Method::Clif => (ActorKind::Clif, TargetKind::Polyak),
+            Method::Dn => (ActorKind::Dn, TargetKind::Polyak),
+            Method::PtLif => (ActorKind::Lif, TargetKind::Proxy),
+            Method::PtClif => (ActorKind::Clif, TargetKind::Proxy),
+            Method::PtDn => (ActorKind::Dn, TargetKind::Proxy),
+        }
+    }
+
+    /// The method a trained configuration belongs to.
+    pub fn of(actor: ActorKind, target: TargetKind) -> Method {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.preset() == (actor, target))
+            .expect("every actor and target pair is a method")
+    }
+}
