@@ -105,6 +105,18 @@ pub enum Command {
         /// Bootstrap resamples (rliable's default is 50,000).
         #[arg(long, default_value_t = 50_000)]
         resamples: usize,
+        /// Table 2 instead: energy per inference from each actor's measured synaptic operations.
+        #[arg(long)]
+        energy: bool,
+        /// Table 2: evaluation episodes per run that measure the synaptic operations.
+        #[arg(long, default_value_t = 3)]
+        episodes: usize,
+        /// Table 2: pJ per synaptic operation (the paper's 77 fJ).
+        #[arg(long, default_value_t = 0.077)]
+        pj_per_sop: f64,
+        /// Table 2: pJ per multiply-accumulate (3.97; the paper's Table 2 used 12.5 per FLOP).
+        #[arg(long, default_value_t = 3.97)]
+        pj_per_mac: f64,
     },
     /// Replay a start state and actions on an env and print one JSON line per step.
     ///

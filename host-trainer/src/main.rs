@@ -356,7 +356,23 @@ fn main() -> anyhow::Result<()> {
             baseline,
             format,
             resamples,
+            energy,
+            episodes,
+            pj_per_sop,
+            pj_per_mac,
         }) => {
+            if energy {
+                let model = snn_core::EnergyModel {
+                    pj_per_sop,
+                    pj_per_mac,
+                };
+                let t = host_trainer::table::energy_table(&runs, &model, episodes)?;
+                match format {
+                    TableFormat::Json => println!("{}", serde_json::to_string_pretty(&t)?),
+                    _ => print!("{}", t.markdown()),
+                }
+                return Ok(());
+            }
             let base = host_trainer::method::Method::from_name(&baseline)
                 .with_context(|| format!("unknown baseline method {baseline:?}"))?;
             let boot = host_trainer::stats::BootstrapConfig {

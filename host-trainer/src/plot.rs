@@ -1,6 +1,8 @@
-//! Learning curves from run folders: mean and standard-deviation band over seeds, PNG and SVG.
+//! Learning curves from run folders: per task one panel, per method the mean over seeds with a
+//! ±std band, in colours that colour-blind readers can tell apart; PNG and SVG.
 
 use crate::config::TrainConfig;
+use crate::method::Method;
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
@@ -48,10 +50,94 @@ fn read_evals(dir: &Path) -> Result<EvalCurve> {
     Ok(rows)
 }
 
-/// Groups runs by (env, method) and averages their evaluation curves over the common steps.
+/// The run folders among `paths`: each a run folder (with config.toml) or a folder of them.
+fn run_dirs(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.join("config.toml").is_file() {
+            out.push(p.clone());
+            continue;
+        }
+        let mut sub: Vec<PathBuf> = std::fs::read_dir(p)
+            .with_context(|| format!("reading {}", p.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|d| d.join("config.toml").is_file() && d.join("evals.csv").is_file())
+            .collect();
+        if sub.is_empty() {
+            bail!(
+                "{} is neither a run folder nor a folder of runs",
+                p.display()
+            );
+        }
+        sub.sort();
+        out.extend(sub);
+    }
+    Ok(out)
+}
+
+/// The paper's task order, then any other.
+fn task_rank(env: &str) -> usize {
+    const ORDER: [&str; 5] = [
+        "InvertedDoublePendulum-v4",
+        "Ant-v4",
+        "HalfCheetah-v4",
+        "Hopper-v4",
+        "Walker2d-v4",
+    ];
+    ORDER.iter().position(|t| *t == env).unwrap_or(ORDER.len())
+}
+
+/// The paper's method order.
+fn method_rank(method: &str) -> usize {
+    Method::from_name(method).map_or(Method::ALL.len(), |m| m as usize)
+}
+
+/// Okabe & Ito's eight colours (2008), distinguishable with the common colour-vision deficiencies;
+/// each method keeps its colour in every panel and figure.
+const OKABE_ITO: [(u8, u8, u8); 8] = [
+    (0, 0, 0),
+    (230, 159, 0),
+    (86, 180, 233),
+    (0, 158, 115),
+    (240, 228, 66),
+    (0, 114, 178),
+    (213, 94, 0),
+    (204, 121, 167),
+];
+
+fn method_colour(method: &str) -> RGBColor {
+    let (r, g, b) = OKABE_ITO[method_rank(method) % OKABE_ITO.len()];
+    RGBColor(r, g, b)
+}
+
+/// `0`, `50k`, `1.5M`: env steps as axis labels.
+fn step_label(x: &f64) -> String {
+    let x = x.round();
+    if x.abs() >= 1e6 {
+        let m = x / 1e6;
+        if m.fract() == 0.0 {
+            format!("{m:.0}M")
+        } else {
+            format!("{m:.1}M")
+        }
+    } else if x.abs() >= 1e3 {
+        let k = x / 1e3;
+        if k.fract() == 0.0 {
+            format!("{k:.0}k")
+        } else {
+            format!("{k:.1}k")
+        }
+    } else {
+        format!("{x:.0}")
+    }
+}
+
+/// Groups runs by (env, method) and averages their evaluation curves over the common steps;
+/// `runs` may name run folders or folders of them (a sweep's output).
 pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
+    let runs = run_dirs(runs)?;
     let mut groups: BTreeMap<(String, String), Vec<EvalCurve>> = BTreeMap::new();
-    for dir in runs {
+    for dir in &runs {
         let cfg_path = dir.join("config.toml");
         let text = std::fs::read_to_string(&cfg_path)
             .with_context(|| format!("reading {}", cfg_path.display()))?;
@@ -62,7 +148,7 @@ pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
             .or_default()
             .push(read_evals(dir)?);
     }
-    Ok(groups
+    let mut out: Vec<Curve> = groups
         .into_iter()
         .map(|((env, method), evals)| {
             let shortest = evals.iter().map(Vec::len).min().unwrap_or(0);
@@ -80,7 +166,9 @@ pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
                 points,
             }
         })
-        .collect())
+        .collect();
+    out.sort_by_key(|c| (task_rank(&c.env), c.env.clone(), method_rank(&c.method)));
+    Ok(out)
 }
 
 fn register_font() -> Result<()> {
@@ -105,7 +193,8 @@ where
         e.dedup();
         e
     };
-    let panels = area.split_evenly((envs.len(), 1));
+    let (rows, cols) = grid(envs.len());
+    let panels = area.split_evenly((rows, cols));
     for (panel, env) in panels.iter().zip(&envs) {
         let mine: Vec<&Curve> = curves.iter().filter(|c| c.env == *env).collect();
         let x_max = mine
@@ -140,10 +229,13 @@ where
             .configure_mesh()
             .x_desc("env steps")
             .y_desc("average return")
+            .x_label_formatter(&step_label)
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .x_labels(6)
             .draw()
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        for (i, c) in mine.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
+        for c in &mine {
+            let color = method_colour(&c.method).to_rgba();
             let band: Vec<(f64, f64)> = c
                 .points
                 .iter()
@@ -182,6 +274,16 @@ where
     Ok(())
 }
 
+/// Rows and columns of panels for `n` tasks: one column up to two tasks, then up to three columns.
+fn grid(n: usize) -> (usize, usize) {
+    let cols = match n {
+        0..=2 => 1,
+        3..=4 => 2,
+        _ => 3,
+    };
+    (n.div_ceil(cols).max(1), cols)
+}
+
 /// Plots the runs' learning curves into `out` (PNG) and the same name with `.svg`.
 pub fn plot(runs: &[PathBuf], out: &Path) -> Result<Vec<Curve>> {
     let curves = curves(runs)?;
@@ -193,8 +295,9 @@ pub fn plot(runs: &[PathBuf], out: &Path) -> Result<Vec<Curve>> {
         .iter()
         .map(|c| &c.env)
         .collect::<std::collections::BTreeSet<_>>()
-        .len() as u32;
-    let size = (900, 420 * envs);
+        .len();
+    let (rows, cols) = grid(envs);
+    let size = (900 * cols as u32, 420 * rows as u32);
     let svg = out.with_extension("svg");
     draw(SVGBackend::new(&svg, size).into_drawing_area(), &curves)?;
     draw(BitMapBackend::new(out, size).into_drawing_area(), &curves)?;

@@ -345,3 +345,159 @@ pub fn table(paths: &[PathBuf], baseline: Method, boot: &BootstrapConfig) -> Res
     }
     build(&runs, baseline, boot)
 }
+
+/// One cell of Table 2: energy per inference, mean over seeds.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EnergyCell {
+    /// Energy per inference (nJ) of the method's actor: synaptic operations measured on its
+    /// evaluation episodes for spiking actors, dense MACs for ANN actors.
+    pub nj: f64,
+    /// The dense ANN of the same shape as the spiking actor (its MACs), nJ; none for ANN actors.
+    pub same_shape_ann_nj: Option<f64>,
+    /// Seeds averaged.
+    pub seeds: usize,
+}
+
+/// Table 2: energy per inference per task × method.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EnergyTable {
+    /// Tasks, in the paper's column order.
+    pub tasks: Vec<String>,
+    /// Methods, in the paper's order.
+    pub methods: Vec<String>,
+    /// `cells[task][method]`.
+    pub cells: BTreeMap<String, BTreeMap<String, EnergyCell>>,
+    /// pJ per synaptic operation.
+    pub pj_per_sop: f64,
+    /// pJ per multiply-accumulate.
+    pub pj_per_mac: f64,
+}
+
+/// Energy per inference of one run's actor (nJ) and, for spiking actors, of the same-shape ANN.
+type RunEnergy = (f64, Option<f64>);
+
+/// Energy per inference of one run's actor: (nJ, same-shape ANN nJ for spiking actors).
+fn run_energy(
+    dir: &std::path::Path,
+    model: &snn_core::EnergyModel,
+    episodes: usize,
+) -> Result<RunEnergy> {
+    use crate::checkpoint::Checkpoint;
+    use crate::checkpoint::state::restore_actor;
+    use crate::learner::{env_shape, spiking_actor};
+    let ck = Checkpoint::load(&dir.join(crate::run_dir::CHECKPOINT))?;
+    let cfg = &ck.meta.config;
+    let shape = env_shape(cfg)?;
+    if cfg.actor.neuron().is_none() {
+        let mut sizes = vec![shape.obs_dim];
+        sizes.extend_from_slice(&cfg.ann_hidden);
+        sizes.push(shape.low.len());
+        let macs: usize = sizes.windows(2).map(|w| w[0] * w[1]).sum();
+        return Ok((macs as f64 * model.pj_per_mac / 1000.0, None));
+    }
+    let mut actor = spiking_actor(cfg, &shape)?;
+    restore_actor(&ck, &mut actor)?;
+    let bytes = actor
+        .to_model_spec(&shape.low, &shape.high)
+        .to_bytes(snn_core::WeightFormat::I16)?;
+    let r = crate::export::evaluate_model(&bytes, &cfg.env, cfg.seed + 100, episodes)?;
+    // evaluate_model prices with the paper's constants; rescale to the ones asked for.
+    let paper = snn_core::EnergyModel::PAPER;
+    Ok((
+        r.snn_nj * model.pj_per_sop / paper.pj_per_sop,
+        Some(r.ann_nj * model.pj_per_mac / paper.pj_per_mac),
+    ))
+}
+
+/// Table 2 of the runs under `paths` (each needs its checkpoint): `episodes` evaluation episodes
+/// per run measure the synaptic operations.
+pub fn energy_table(
+    paths: &[PathBuf],
+    model: &snn_core::EnergyModel,
+    episodes: usize,
+) -> Result<EnergyTable> {
+    let runs = collect(paths)?;
+    let mut by: BTreeMap<(String, Method), Vec<RunEnergy>> = BTreeMap::new();
+    for r in &runs {
+        if !r.dir.join(crate::run_dir::CHECKPOINT).is_file() {
+            continue;
+        }
+        let e = run_energy(&r.dir, model, episodes)
+            .with_context(|| format!("measuring {}", r.dir.display()))?;
+        by.entry((r.task.clone(), r.method)).or_default().push(e);
+    }
+    let mut tasks: Vec<String> = by.keys().map(|(t, _)| t.clone()).collect();
+    tasks.dedup();
+    let rank = |t: &String| {
+        PAPER_ORDER
+            .iter()
+            .position(|p| p == t)
+            .unwrap_or(PAPER_ORDER.len())
+    };
+    tasks.sort_by_key(rank);
+    let methods: Vec<String> = Method::ALL
+        .into_iter()
+        .filter(|m| by.keys().any(|(_, k)| k == m))
+        .map(|m| m.name().to_string())
+        .collect();
+    let mut cells: BTreeMap<String, BTreeMap<String, EnergyCell>> = BTreeMap::new();
+    for ((t, m), es) in by {
+        let n = es.len() as f64;
+        let ann: Vec<f64> = es.iter().filter_map(|e| e.1).collect();
+        cells.entry(t).or_default().insert(
+            m.name().into(),
+            EnergyCell {
+                nj: es.iter().map(|e| e.0).sum::<f64>() / n,
+                same_shape_ann_nj: (!ann.is_empty())
+                    .then(|| ann.iter().sum::<f64>() / ann.len() as f64),
+                seeds: es.len(),
+            },
+        );
+    }
+    Ok(EnergyTable {
+        tasks,
+        methods,
+        cells,
+        pj_per_sop: model.pj_per_sop,
+        pj_per_mac: model.pj_per_mac,
+    })
+}
+
+impl EnergyTable {
+    /// Markdown in the paper's Table 2 layout, with an average column.
+    pub fn markdown(&self) -> String {
+        let mut s = String::from("| method |");
+        for t in &self.tasks {
+            let _ = write!(s, " {t} |");
+        }
+        s += " Average |\n|---|";
+        s += &"---|".repeat(self.tasks.len() + 1);
+        s.push('\n');
+        for m in &self.methods {
+            let _ = write!(s, "| {m} |");
+            let mut vals = Vec::new();
+            for t in &self.tasks {
+                match self.cells.get(t).and_then(|c| c.get(m)) {
+                    Some(c) => {
+                        vals.push(c.nj);
+                        let ann = c
+                            .same_shape_ann_nj
+                            .map_or(String::new(), |a| format!(" (ANN of its shape {a:.0})"));
+                        let _ = write!(s, " {:.2}{ann} |", c.nj);
+                    }
+                    None => s += " – |",
+                }
+            }
+            let avg = vals.iter().sum::<f64>() / vals.len().max(1) as f64;
+            let _ = writeln!(s, " {avg:.2} |");
+        }
+        let _ = write!(
+            s,
+            "\nEnergy per inference in nJ, mean over seeds: spiking actors {} pJ per synaptic \
+             operation measured on evaluation episodes (the fixed-point actor's SOPs), ANN actors \
+             {} pJ per multiply-accumulate of their dense layers.\n",
+            self.pj_per_sop, self.pj_per_mac
+        );
+        s
+    }
+}

@@ -79,3 +79,59 @@ fn table_of_known_runs() {
     );
     std::fs::remove_dir_all(&root).ok();
 }
+
+#[test]
+fn energy_table_prices_measured_operations() {
+    use host_trainer::train::{Progress, RunControl, train};
+    let root: PathBuf = std::env::temp_dir().join(format!("snn-energy-{}", std::process::id()));
+    std::fs::remove_dir_all(&root).ok();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let ctl = RunControl {
+        progress: Progress::Silent,
+        stop: &stop,
+        halt_after: None,
+        force: false,
+    };
+    for (actor, target) in [
+        (ActorKind::Ann, TargetKind::Polyak),
+        (ActorKind::Lif, TargetKind::Proxy),
+    ] {
+        let cfg = TrainConfig {
+            steps: 300,
+            start_steps: 200,
+            eval_every: 250,
+            eval_episodes: 1,
+            td3: host_trainer::td3::Hyper {
+                batch_size: 32,
+                ..Default::default()
+            },
+            snn_hidden: vec![32, 32],
+            ann_hidden: vec![32, 16],
+            out: root.join(format!("{actor:?}")),
+            ..TrainConfig::paper("Hopper-v4", actor, target)
+        };
+        train(&cfg, &ctl).unwrap();
+    }
+    let model = snn_core::EnergyModel {
+        pj_per_sop: 0.1,
+        pj_per_mac: 2.0,
+    };
+    let t = host_trainer::table::energy_table(std::slice::from_ref(&root), &model, 1).unwrap();
+    let cells = &t.cells["Hopper-v4"];
+    // Hopper: 11 observations, 3 actions; the ANN actor 11-32-16-3.
+    let macs = (11 * 32 + 32 * 16 + 16 * 3) as f64;
+    assert_eq!(cells["td3"].nj, macs * 2.0 / 1000.0);
+    assert_eq!(cells["td3"].same_shape_ann_nj, None);
+    let snn = &cells["pt-lif"];
+    // Its dense counterpart: an ANN with the same hidden layers, 11 → 32 → 32 → 3.
+    let dense = (11 * 32 + 32 * 32 + 32 * 3) as f64;
+    assert_eq!(snn.same_shape_ann_nj, Some(dense * 2.0 / 1000.0));
+    // SOPs: at most every synapse of the 110-32-32-30 network, T = 5 times.
+    let synapses = (110 * 32 + 32 * 32 + 32 * 30) as f64;
+    assert!(
+        snn.nj > 0.0 && snn.nj <= 5.0 * synapses * 0.1 / 1000.0,
+        "{}",
+        snn.nj
+    );
+    std::fs::remove_dir_all(&root).ok();
+}
