@@ -59,6 +59,9 @@ pub enum Command {
         /// PNG to write; an SVG is written next to it.
         #[arg(long, default_value = "curves.png")]
         out: PathBuf,
+        /// Plot this column of metrics.csv instead of the return, e.g. target_gap (Fig. 2(d)).
+        #[arg(long)]
+        metric: Option<String>,
     },
     /// Export a run's spiking actor to a model file for snn-core and firmware.
     ///
@@ -117,6 +120,31 @@ pub enum Command {
         /// Table 2: pJ per multiply-accumulate (3.97; the paper's Table 2 used 12.5 per FLOP).
         #[arg(long, default_value_t = 3.97)]
         pj_per_mac: f64,
+    },
+    /// The paper's Fig. 2(a)-(c): how smoothly a Polyak spiking target, a Polyak ANN target and the
+    /// proxy follow a run's frozen spiking actor (jumps > ε and total variation per output).
+    TargetSmoothness {
+        /// Run folder of a trained spiking actor (with checkpoint.bin).
+        #[arg(long)]
+        run: PathBuf,
+        /// Target updates.
+        #[arg(long, default_value_t = 3000)]
+        updates: usize,
+        /// Fixed replay states the outputs are logged on.
+        #[arg(long, default_value_t = 256)]
+        states: usize,
+        /// Polyak rate of the spiking and ANN targets.
+        #[arg(long, default_value_t = 0.005)]
+        tau: f32,
+        /// A change of a normalised output above this between two updates counts as a jump.
+        #[arg(long, default_value_t = 0.05)]
+        eps: f32,
+        /// Seed of the fresh targets and of the state sample.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Figure to write (PNG; an SVG, a CSV of the trajectories and a JSON summary beside it).
+        #[arg(long, default_value = "target-smoothness.png")]
+        out: PathBuf,
     },
     /// Replay a start state and actions on an env and print one JSON line per step.
     ///

@@ -15,6 +15,7 @@ pub mod nn;
 pub mod plot;
 pub mod replay_buffer;
 pub mod run_dir;
+pub mod smoothness;
 pub mod spiking;
 pub mod stats;
 pub mod sweep;

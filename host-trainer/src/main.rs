@@ -351,6 +351,70 @@ fn main() -> anyhow::Result<()> {
         Some(Command::EnvReplay { env, input }) => env_replay(&env, &input),
         Some(Command::Train(args)) => train(&args),
         Some(Command::Sweep(args)) => sweep_cmd(&args),
+        Some(Command::TargetSmoothness {
+            run,
+            updates,
+            states,
+            tau,
+            eps,
+            seed,
+            out,
+        }) => {
+            use host_trainer::smoothness::{self, SmoothnessConfig};
+            let cfg = SmoothnessConfig {
+                updates,
+                states,
+                tau,
+                eps,
+                seed,
+                ..Default::default()
+            };
+            let series = smoothness::measure(&run, &cfg)?;
+            println!(
+                "{} ({updates} updates, {states} fixed replay states, τ = {tau}, ε = {eps}):",
+                run.display()
+            );
+            println!(
+                "| target | jumps > ε per state (per output) | total variation per state | largest jump | final MSE to online |"
+            );
+            println!("|---|---|---|---|---|");
+            let fmt = |v: &[f64]| {
+                v.iter()
+                    .map(|x| format!("{x:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            for s in &series {
+                println!(
+                    "| {} | {} | {} | {} | {:.2e} |",
+                    s.name,
+                    fmt(&s.jumps),
+                    fmt(&s.total_variation),
+                    fmt(&s.max_jump),
+                    s.final_gap
+                );
+            }
+            smoothness::plot(&series, &out)?;
+            write_atomic(
+                &out.with_extension("csv"),
+                smoothness::csv(&series).as_bytes(),
+            )?;
+            let summary: Vec<serde_json::Value> = series
+                .iter()
+                .map(|s| {
+                    serde_json::json!({
+                        "target": s.name, "jumps": s.jumps, "total_variation": s.total_variation,
+                        "max_jump": s.max_jump, "final_gap": s.final_gap,
+                    })
+                })
+                .collect();
+            write_atomic(
+                &out.with_extension("json"),
+                (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+            )?;
+            println!("wrote {} (and .svg, .csv, .json)", out.display());
+            Ok(())
+        }
         Some(Command::Table {
             runs,
             baseline,
@@ -411,15 +475,18 @@ fn main() -> anyhow::Result<()> {
             }
             (None, None) => unreachable!("clap requires --run or --model"),
         },
-        Some(Command::Plot { runs, out }) => {
-            for c in host_trainer::plot::plot(&runs, &out)? {
+        Some(Command::Plot { runs, out, metric }) => {
+            for c in host_trainer::plot::plot(&runs, &out, metric.as_deref())? {
                 let best = c
                     .points
                     .iter()
                     .map(|p| p.1)
                     .fold(f64::NEG_INFINITY, f64::max);
+                let what = metric
+                    .as_deref()
+                    .map_or("best mean return".into(), |m| format!("largest mean {m}"));
                 println!(
-                    "{} {}: {} run(s), {} evaluations, best mean return {best:.1}",
+                    "{} {}: {} run(s), {} points, {what} {best:.4}",
                     c.env,
                     c.method,
                     c.runs,

@@ -27,25 +27,46 @@ pub struct Curve {
     pub points: Vec<(u64, f64, f64)>,
 }
 
-/// (step, mean return) rows of one run's evals.csv.
+/// (step, value) rows of one run's curve.
 type EvalCurve = Vec<(u64, f64)>;
 
-fn read_evals(dir: &Path) -> Result<EvalCurve> {
-    let path = dir.join("evals.csv");
+/// One run's curve: `evals.csv`'s mean return, or a column of `metrics.csv` (e.g. `target_gap`,
+/// the MSE between target and online actions of the paper's Fig. 2(d)); NaN rows are skipped.
+fn read_series(dir: &Path, metric: Option<&str>) -> Result<EvalCurve> {
+    let path = dir.join(if metric.is_some() {
+        "metrics.csv"
+    } else {
+        "evals.csv"
+    });
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+    let col = match metric {
+        None => 1,
+        Some(m) => header.iter().position(|h| *h == m).with_context(|| {
+            format!(
+                "{} has no column {m:?} (columns: {})",
+                path.display(),
+                header.join(", ")
+            )
+        })?,
+    };
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
-        let mut f = line.split(',');
-        let (Some(step), Some(ret)) = (f.next(), f.next()) else {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(step), Some(v)) = (f.first(), f.get(col)) else {
             bail!("{}:{}: malformed row", path.display(), i + 1)
         };
-        rows.push((
-            step.parse()
-                .with_context(|| format!("{}:{}: bad step", path.display(), i + 1))?,
-            ret.parse()
-                .with_context(|| format!("{}:{}: bad return", path.display(), i + 1))?,
-        ));
+        let v: f64 = v
+            .parse()
+            .with_context(|| format!("{}:{}: bad value", path.display(), i + 1))?;
+        if v.is_finite() {
+            rows.push((
+                step.parse()
+                    .with_context(|| format!("{}:{}: bad step", path.display(), i + 1))?,
+                v,
+            ));
+        }
     }
     Ok(rows)
 }
@@ -105,6 +126,12 @@ const OKABE_ITO: [(u8, u8, u8); 8] = [
     (204, 121, 167),
 ];
 
+/// The `i`-th Okabe–Ito colour (cycling), for lines that are not methods.
+pub fn palette(i: usize) -> RGBColor {
+    let (r, g, b) = OKABE_ITO[i % OKABE_ITO.len()];
+    RGBColor(r, g, b)
+}
+
 fn method_colour(method: &str) -> RGBColor {
     let (r, g, b) = OKABE_ITO[method_rank(method) % OKABE_ITO.len()];
     RGBColor(r, g, b)
@@ -132,9 +159,9 @@ fn step_label(x: &f64) -> String {
     }
 }
 
-/// Groups runs by (env, method) and averages their evaluation curves over the common steps;
-/// `runs` may name run folders or folders of them (a sweep's output).
-pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
+/// Groups runs by (env, method) and averages their curves (returns, or the `metric` column of
+/// metrics.csv) over the common steps; `runs` may name run folders or folders of them.
+pub fn curves(runs: &[PathBuf], metric: Option<&str>) -> Result<Vec<Curve>> {
     let runs = run_dirs(runs)?;
     let mut groups: BTreeMap<(String, String), Vec<EvalCurve>> = BTreeMap::new();
     for dir in &runs {
@@ -146,7 +173,7 @@ pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
         groups
             .entry((cfg.env.clone(), cfg.method()))
             .or_default()
-            .push(read_evals(dir)?);
+            .push(read_series(dir, metric)?);
     }
     let mut out: Vec<Curve> = groups
         .into_iter()
@@ -171,7 +198,8 @@ pub fn curves(runs: &[PathBuf]) -> Result<Vec<Curve>> {
     Ok(out)
 }
 
-fn register_font() -> Result<()> {
+/// Registers the labels' font with plotters (once per figure is harmless).
+pub fn register_font() -> Result<()> {
     let path = FONTS.iter().find(|p| Path::new(p).exists()).with_context(|| {
         format!("no font for plot labels at {FONTS:?}: install Debian's fonts-dejavu-core (scripts/setup.sh does)")
     })?;
@@ -183,6 +211,7 @@ fn register_font() -> Result<()> {
 fn draw<DB: DrawingBackend>(
     area: DrawingArea<DB, plotters::coord::Shift>,
     curves: &[Curve],
+    y_desc: &str,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -228,7 +257,7 @@ where
         chart
             .configure_mesh()
             .x_desc("env steps")
-            .y_desc("average return")
+            .y_desc(y_desc)
             .x_label_formatter(&step_label)
             .y_label_formatter(&|y| format!("{y:.0}"))
             .x_labels(6)
@@ -284,9 +313,10 @@ fn grid(n: usize) -> (usize, usize) {
     (n.div_ceil(cols).max(1), cols)
 }
 
-/// Plots the runs' learning curves into `out` (PNG) and the same name with `.svg`.
-pub fn plot(runs: &[PathBuf], out: &Path) -> Result<Vec<Curve>> {
-    let curves = curves(runs)?;
+/// Plots the runs' learning curves (or their `metric`) into `out` (PNG) and the same name with `.svg`.
+pub fn plot(runs: &[PathBuf], out: &Path, metric: Option<&str>) -> Result<Vec<Curve>> {
+    let curves = curves(runs, metric)?;
+    let y_desc = metric.unwrap_or("average return");
     if curves.is_empty() {
         bail!("no runs to plot");
     }
@@ -299,7 +329,15 @@ pub fn plot(runs: &[PathBuf], out: &Path) -> Result<Vec<Curve>> {
     let (rows, cols) = grid(envs);
     let size = (900 * cols as u32, 420 * rows as u32);
     let svg = out.with_extension("svg");
-    draw(SVGBackend::new(&svg, size).into_drawing_area(), &curves)?;
-    draw(BitMapBackend::new(out, size).into_drawing_area(), &curves)?;
+    draw(
+        SVGBackend::new(&svg, size).into_drawing_area(),
+        &curves,
+        y_desc,
+    )?;
+    draw(
+        BitMapBackend::new(out, size).into_drawing_area(),
+        &curves,
+        y_desc,
+    )?;
     Ok(curves)
 }
