@@ -99,7 +99,8 @@ pub struct Run {
     pub config: TrainConfig,
 }
 
-/// A checked plan and its runs, in task-major, then method, then seed order.
+/// A checked plan and its runs, by task, then seed, then method: a sweep stopped part-way has
+/// every method at (nearly) the same number of seeds.
 #[derive(Clone, Debug)]
 pub struct Plan {
     /// The plan file.
@@ -366,8 +367,8 @@ impl Plan {
                     ),
                 ));
             }
-            for &method in &methods {
-                for &seed in &seeds {
+            for &seed in &seeds {
+                for &method in &methods {
                     let id = format!("{task}__{}__s{seed}", method.name());
                     if !ids.insert(id.clone()) {
                         return Err(err(
