@@ -5,6 +5,9 @@
 //! The machine is shared with builds, so each figure is the best of several rounds of medians, with the
 //! one-core and two-core variants interleaved so both see the same background load.
 
+#[path = "../../tools/bench/machine.rs"]
+mod machine;
+
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -366,6 +369,7 @@ fn load_average() -> String {
 }
 
 fn main() {
+    println!("{}", machine::describe());
     let rounds: usize = std::env::var("NN_BENCH_ROUNDS")
         .ok()
         .and_then(|r| r.parse().ok())

@@ -4,6 +4,9 @@
 //! threads, the trainer's `auto` spike products). Each update runs on a replay buffer of random
 //! transitions; times are medians over repeated updates.
 
+#[path = "../../tools/bench/machine.rs"]
+mod machine;
+
 use host_trainer::nn::{GemmEngine, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
 use host_trainer::replay_buffer::ReplayBuffer;
 use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
@@ -86,6 +89,7 @@ fn mlp_flops(sizes: &[usize], rows: usize) -> f64 {
 }
 
 fn main() {
+    println!("{}", machine::describe());
     // cargo bench appends `--bench`; only the positional arguments count.
     let args: Vec<String> = std::env::args()
         .skip(1)

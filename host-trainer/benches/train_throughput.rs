@@ -8,6 +8,9 @@
 //! runs from their checkpoints for N steps, finished runs too (the runs themselves are not
 //! touched).
 
+#[path = "../../tools/bench/machine.rs"]
+mod machine;
+
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
 use host_trainer::run_dir::CHECKPOINT;
 use host_trainer::train::{self, Progress, ResumeChanges, RunControl};
@@ -78,6 +81,7 @@ fn print_row(label: &str, env: &str, method: &str, steps_per_s: f64) {
 }
 
 fn main() -> anyhow::Result<()> {
+    println!("{}", machine::describe());
     let args: Vec<String> = std::env::args().collect();
     let steps: u64 = arg_value(&args, "--steps")
         .map(|s| s.parse())

@@ -1,10 +1,13 @@
 //! Env steps per second on one thread: random uniform actions in the action bounds, reset on
 //! terminated or truncated, the same protocol as `tools/conformance/run.sh --timing`.
 //!
-//! `cargo bench -p host-trainer --bench env_steps [-- --steps N] [--env NAME]` (default 20000
+//! `cargo bench -p mujoco-tasks --bench env_steps [-- --steps N] [--env NAME]` (default 20000
 //! steps, best of 3, all five envs).
 //! Rates are given per wall second and per CPU second of this process; on a shared machine the
 //! CPU-time figure is the steadier one.
+
+#[path = "../../tools/bench/machine.rs"]
+mod machine;
 
 use std::time::Instant;
 
@@ -48,6 +51,7 @@ fn rate(env: &mut dyn Env, steps: usize, seed: u64) -> (f64, f64) {
 }
 
 fn main() {
+    println!("{}", machine::describe());
     // `cargo bench` appends `--bench`; only `--steps N` and `--env NAME` are ours.
     let args: Vec<String> = std::env::args().collect();
     let value = |flag: &str| {

@@ -3,6 +3,9 @@
 //! `cargo bench -p snn-core --bench inference` prints µs per inference, the event/dense ratio
 //! measured in the same process, firing rates and the model sizes.
 
+#[path = "../../tools/bench/machine.rs"]
+mod machine;
+
 #[path = "../tests/common/mod.rs"]
 mod common;
 
@@ -39,6 +42,7 @@ fn time<N: Numeric>(actor: &Actor<'_, '_, N>, obs: &[Vec<N::S>], act: usize) -> 
 }
 
 fn main() {
+    println!("{}", machine::describe());
     println!(
         "| shape | neuron | path | weights | firing enc/h1/h2/out | dense µs | event µs | dense/event | file bytes |"
     );
