@@ -248,6 +248,9 @@ pub enum SweepAction {
         /// Threads for the run.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Refuse to run if the plan file's hash is not this (the plan changed since submission).
+        #[arg(long)]
+        plan_hash: Option<String>,
     },
 }
 

@@ -129,11 +129,20 @@ pub fn export(
     if !format.is_quantised() {
         bail!("export writes a quantised model for the microcontroller: choose i16 or i8");
     }
-    if out.exists() && !force {
+    let report = out.with_extension("json");
+    if report == out {
         bail!(
-            "{} exists; choose another --out or pass --force to replace it",
+            "{}: the report goes beside the model as .json; give the model another extension (.snn)",
             out.display()
         );
+    }
+    for p in [out, report.as_path()] {
+        if p.exists() && !force {
+            bail!(
+                "{} exists; choose another --out or pass --force to replace it",
+                p.display()
+            );
+        }
     }
     let ck = Checkpoint::load(&run.join(CHECKPOINT))?;
     let cfg = &ck.meta.config;

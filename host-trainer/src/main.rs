@@ -137,8 +137,23 @@ fn write_json_report(path: &Path, r: &export::ExportReport) -> anyhow::Result<()
 
 /// `sweep run-one`: scheduler signals (USR1 ahead of a time limit, TERM at preemption) and
 /// Ctrl-C all ask for a checkpoint after the current update; exit 75 then says "requeue me".
-fn sweep_run_one(plan: &Path, index: usize, threads: usize) -> anyhow::Result<()> {
+fn sweep_run_one(
+    plan: &Path,
+    index: usize,
+    threads: usize,
+    plan_hash: Option<&str>,
+) -> anyhow::Result<()> {
     let plan = Plan::load(plan)?;
+    if let Some(h) = plan_hash
+        && h != plan.hash
+    {
+        anyhow::bail!(
+            "{} changed since this job was submitted (hash {} now, {h} then): its run indices may \
+             name other runs; resubmit the sweep",
+            plan.path.display(),
+            plan.hash
+        );
+    }
     let run = plan.runs.get(index).with_context(|| {
         format!(
             "{} has {} runs; there is no run {index}",
@@ -164,6 +179,10 @@ fn sweep_run_one(plan: &Path, index: usize, threads: usize) -> anyhow::Result<()
     );
     match sweep::run_one(&plan, run, threads, &stop)? {
         sweep::Outcome::AlreadyDone => println!("{}: already done", run.id),
+        sweep::Outcome::Busy => {
+            println!("{}: another process is running it", run.id);
+            std::process::exit(sweep::runner::EXIT_BUSY);
+        }
         sweep::Outcome::Finished => println!("{}: done", run.id),
         sweep::Outcome::Stopped => {
             println!(
@@ -189,7 +208,8 @@ fn sweep_cmd(args: &SweepArgs) -> anyhow::Result<()> {
             plan,
             index,
             threads,
-        }) => return sweep_run_one(plan, *index, *threads),
+            plan_hash,
+        }) => return sweep_run_one(plan, *index, *threads, plan_hash.as_deref()),
         None => {}
     }
     let path = args.plan.as_deref().context("a plan file is needed")?;

@@ -70,18 +70,38 @@ pub fn prepare_new_run(dir: &Path, force: bool) -> Result<(), RunDirError> {
     })
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename, so readers never see a partial file.
+/// Writes `bytes` to `path` through a temporary file, an fsync and a rename (then an fsync of the
+/// folder), so readers never see a partial file and a crash or power loss leaves the old or the
+/// new file, never an empty one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    use std::io::Write as _;
     let tmp = tmp_path(path);
-    std::fs::write(&tmp, bytes).map_err(|e| with_path(e, "writing", &tmp))?;
-    std::fs::rename(&tmp, path).map_err(|e| with_path(e, "renaming into", path))
+    let write = || -> io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    };
+    write().map_err(|e| with_path(e, "writing", &tmp))?;
+    std::fs::rename(&tmp, path).map_err(|e| with_path(e, "renaming into", path))?;
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    // The rename is durable only once the folder's entry is on disk.
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| with_path(e, "syncing", dir))
 }
 
+/// A temporary name beside `path`, unique per process and call, so two writers never share one.
 fn tmp_path(path: &Path) -> PathBuf {
-    path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ))
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = path
+        .file_name()
+        .map_or("file".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.{}.{n}.tmp", std::process::id()))
 }
 
 /// An I/O error that names what was being done to which path.

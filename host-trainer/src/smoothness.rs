@@ -25,7 +25,7 @@ pub struct SmoothnessConfig {
     pub tau: f32,
     /// A change of a normalised output larger than this between two updates counts as a jump.
     pub eps: f32,
-    /// Adam steps per update of the proxy (K) and of the ANN actor's preparatory regression.
+    /// Adam steps per update of the proxy (K), each on a fresh replay batch.
     pub proxy_iters: usize,
     /// Regression steps that make the ANN online actor of (b) imitate the spiking actor.
     pub ann_fit_steps: usize,

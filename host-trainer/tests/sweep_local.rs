@@ -126,3 +126,41 @@ fn killed_sweeps_complete_without_redoing_finished_runs() {
     assert!(String::from_utf8_lossy(&third.stdout).contains("4 skipped"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn one_run_is_never_run_by_two_processes() {
+    let dir = std::env::temp_dir().join(format!("snn-sweep-lock-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = plan(&dir, "locked");
+    let run_one = || {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_host-trainer"));
+        c.args(["sweep", "run-one"]).arg(&p).args(["--index", "1"]);
+        c
+    };
+    let mut first = run_one().stdout(Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    let running = || {
+        std::fs::read_dir(dir.join("locked"))
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.ok())
+            .any(|e| e.path().join("running.json").exists())
+    };
+    while !running() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the first run never started"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let second = run_one().output().unwrap();
+    assert_eq!(
+        second.status.code(),
+        Some(73),
+        "{}",
+        String::from_utf8_lossy(&second.stdout)
+    );
+    assert!(first.wait().unwrap().success());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -5,7 +5,7 @@
 //! and resumes the others.
 
 use super::plan::Plan;
-use super::runner::EXIT_REQUEUE;
+use super::runner::{EXIT_BUSY, EXIT_REQUEUE, is_done};
 use super::status::{State, run_status};
 use anyhow::{Context, Result};
 use std::path::Path;
@@ -40,10 +40,12 @@ pub fn run_local(
     let mut summary = LocalSummary::default();
     let mut queue = Vec::new();
     for (i, run) in plan.runs.iter().enumerate() {
-        match run_status(&run.id, &run.config.out).state {
-            State::Done => summary.skipped += 1,
-            State::Running => eprintln!("{}: another process is running it; skipped", run.id),
-            _ => queue.push(i),
+        if is_done(run) {
+            summary.skipped += 1;
+        } else if run_status(&run.id, &run.config.out).state == State::Running {
+            eprintln!("{}: another process is running it; skipped", run.id);
+        } else {
+            queue.push(i);
         }
     }
     let total = queue.len();
@@ -58,7 +60,7 @@ pub fn run_local(
     let mut forwarded = false;
     loop {
         if stop.load(Ordering::Relaxed) && !forwarded {
-            // A terminal's Ctrl-C reaches the children too, a `kill` of this process does not.
+            // A terminal's Ctrl-C reaches the children too; a `kill` (SIGTERM) of this process does not.
             for (_, child, _) in &running {
                 // SAFETY: kill(2) with a child's pid and SIGINT has no memory effects here.
                 unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
@@ -68,6 +70,11 @@ pub fn run_local(
         while running.len() < jobs.max(1) && !stop.load(Ordering::Relaxed) {
             let Some(i) = queue.next() else { break };
             let run = &plan.runs[i];
+            // Another sweep may have finished it since the queue was made.
+            if is_done(run) {
+                summary.skipped += 1;
+                continue;
+            }
             std::fs::create_dir_all(&run.config.out)?;
             let log = std::fs::OpenOptions::new()
                 .create(true)
@@ -107,6 +114,10 @@ pub fn run_local(
                 Some(EXIT_REQUEUE) => {
                     summary.stopped += 1;
                     "stopped (resumes next time)"
+                }
+                Some(EXIT_BUSY) => {
+                    summary.skipped += 1;
+                    "skipped (another process runs it)"
                 }
                 _ => {
                     summary.failed += 1;

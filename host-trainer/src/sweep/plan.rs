@@ -120,6 +120,9 @@ fn line_of(text: &str, at: usize) -> usize {
     text[..at.min(text.len())].matches('\n').count() + 1
 }
 
+/// Most seeds a `{ first, count }` may ask for (a bound against a typo allocating without end).
+const MAX_SEEDS: i64 = 10_000;
+
 /// An integer, or a table of integers by task with an optional `default`.
 fn per_task(
     v: &Spanned<toml::Value>,
@@ -187,7 +190,10 @@ fn seeds(
             let first = t.get("first").map_or(Some(0), |x| x.as_integer());
             let count = t.get("count").and_then(|x| x.as_integer());
             match (first, count) {
-                (Some(f), Some(c)) if f >= 0 && c >= 0 => Ok((f as u64..(f + c) as u64).collect()),
+                (Some(f), Some(c)) if f >= 0 && (0..=MAX_SEEDS).contains(&c) => {
+                    let end = f.checked_add(c).ok_or_else(bad)?;
+                    Ok((f as u64..end as u64).collect())
+                }
                 _ => Err(bad()),
             }
         }

@@ -16,12 +16,56 @@ use std::sync::atomic::AtomicBool;
 
 /// Exit status of a run that checkpointed on a signal before its budget: "requeue me".
 pub const EXIT_REQUEUE: i32 = 75;
+/// Exit status of `run-one` when another process holds the run.
+pub const EXIT_BUSY: i32 = 73;
+
+/// Whether `run` has finished the budget the plan gives it now (a grown budget makes a finished
+/// run unfinished again).
+pub fn is_done(run: &Run) -> bool {
+    std::fs::read_to_string(run.config.out.join(DONE))
+        .ok()
+        .and_then(|t| serde_json::from_str::<DoneInfo>(&t).ok())
+        .is_some_and(|d| d.steps >= run.config.start_steps + run.config.steps)
+}
+
+/// An exclusive lock on a run folder for the life of the value: two processes never work on one
+/// run, whatever started them (two sweeps, a Slurm array resubmitted over a running one).
+struct RunLock {
+    _held: std::fs::File,
+}
+
+impl RunLock {
+    /// The lock, or `None` if another process holds it.
+    fn try_take(dir: &Path) -> Result<Option<RunLock>> {
+        let path = dir.join(".lock");
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        use std::os::fd::AsRawFd;
+        // SAFETY: flock(2) on a descriptor this value owns; released when the file is closed.
+        let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc == 0 {
+            return Ok(Some(RunLock { _held: f }));
+        }
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            Ok(None)
+        } else {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
 
 /// How one call of [`run_one`] ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {
     /// The run had finished before; nothing was done.
     AlreadyDone,
+    /// Another process works on the run; nothing was done.
+    Busy,
     /// The run reached its budget.
     Finished,
     /// A stop request came; the run checkpointed and continues on the next call.
@@ -72,16 +116,18 @@ fn check_same_run(run: &Run, dir: &Path) -> Result<()> {
 /// one; returns early, checkpointed, when `stop` is set. Writes the sweep markers.
 pub fn run_one(plan: &Plan, run: &Run, threads: usize, stop: &AtomicBool) -> Result<Outcome> {
     let dir = &run.config.out;
-    let total = run.config.start_steps + run.config.steps;
-    if let Some(done) = std::fs::read_to_string(dir.join(DONE))
-        .ok()
-        .and_then(|t| serde_json::from_str::<DoneInfo>(&t).ok())
-        && done.steps >= total
-    {
+    if is_done(run) {
+        return Ok(Outcome::AlreadyDone);
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let Some(_lock) = RunLock::try_take(dir)? else {
+        return Ok(Outcome::Busy);
+    };
+    // Under the lock: another process may have finished it meanwhile.
+    if is_done(run) {
         return Ok(Outcome::AlreadyDone);
     }
     check_same_run(run, dir)?;
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_json(
         &dir.join(SWEEP),
         &SweepInfo {
@@ -100,6 +146,8 @@ pub fn run_one(plan: &Plan, run: &Run, threads: usize, stop: &AtomicBool) -> Res
         },
     )?;
     let _ = std::fs::remove_file(dir.join(FAILED));
+    // A larger budget continues a finished run: it is not done until it reaches it.
+    let _ = std::fs::remove_file(dir.join(DONE));
     let result = attempt(run, threads, stop);
     let _ = std::fs::remove_file(dir.join(RUNNING));
     match result {
@@ -142,7 +190,24 @@ fn attempt(run: &Run, threads: usize, stop: &AtomicBool) -> Result<train::Summar
         // Files of an attempt that died before its first checkpoint are replaced.
         force: true,
     };
-    if dir.join(CHECKPOINT).exists() {
+    let has_checkpoint = dir
+        .join(CHECKPOINT)
+        .try_exists()
+        .with_context(|| format!("looking for {}/{CHECKPOINT}", dir.display()))?;
+    let last_eval = crate::sweep::status::read_evals(dir)
+        .last()
+        .map_or(0, |e| e.step);
+    let first_checkpoint = run.config.checkpoint_every + mujoco_tasks::MAX_EPISODE_STEPS as u64;
+    if !has_checkpoint && last_eval > first_checkpoint {
+        // Logs past the first checkpoint's step but no checkpoint: the checkpoint was lost or
+        // removed, and starting over would overwrite the run's results.
+        bail!(
+            "{} has evaluations up to a later step but no {CHECKPOINT}: it cannot be resumed, and \
+             starting over would overwrite its logs; move the folder away to rerun it",
+            dir.display()
+        );
+    }
+    if has_checkpoint {
         let changes = ResumeChanges {
             threads: Some(threads),
             steps: Some(run.config.steps),

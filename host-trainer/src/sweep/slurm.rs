@@ -8,7 +8,6 @@
 
 use super::plan::{Plan, SlurmSettings};
 use super::runner::EXIT_REQUEUE;
-use super::status::{State, run_status};
 use anyhow::{Context, Result, bail};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -65,7 +64,7 @@ pub fn write_array_job(
         .runs
         .iter()
         .enumerate()
-        .filter(|(_, r)| run_status(&r.id, &r.config.out).state != State::Done)
+        .filter(|(_, r)| !super::runner::is_done(r))
         .map(|(i, _)| i)
         .collect();
     if indices.is_empty() {
@@ -87,6 +86,15 @@ pub fn write_array_job(
         std::fs::create_dir_all(abs(&r.config.out))?;
     }
     let plan_path = abs(&plan.path);
+    // #SBATCH lines split on whitespace and expand % patterns: such paths cannot be written there.
+    for p in [&cwd, &slurm_dir] {
+        let text = p.display().to_string();
+        if text.contains(char::is_whitespace) || text.contains('%') {
+            bail!(
+                "{text}: a path with whitespace or % cannot go into an #SBATCH line; use another folder"
+            );
+        }
+    }
     let name = plan
         .path
         .file_stem()
@@ -133,21 +141,27 @@ pub fn write_array_job(
 set -u
 echo "task ${{SLURM_ARRAY_TASK_ID}} on $(hostname), restart ${{SLURM_RESTART_COUNT:-0}}, $(date -Is)"
 # The trainer runs in the background so that these traps can forward the scheduler's signals.
-trap 'kill -USR1 "$child" 2>/dev/null' USR1
-trap 'kill -TERM "$child" 2>/dev/null' TERM
-{exe} sweep run-one {plan} --index "$SLURM_ARRAY_TASK_ID" --threads {threads} &
+child=
+trap '[ -n "$child" ] && kill -USR1 "$child" 2>/dev/null' USR1
+trap '[ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM
+{exe} sweep run-one {plan} --index "$SLURM_ARRAY_TASK_ID" --threads {threads} --plan-hash {plan_hash} &
 child=$!
-while :; do
+# A trap interrupts `wait` with 128+signal; wait again until the child's own status comes back
+# (bash keeps it even if the child was reaped meanwhile).
+wait "$child"
+rc=$?
+while [ "$rc" -gt 128 ]; do
     wait "$child"
-    rc=$?
-    kill -0 "$child" 2>/dev/null || break
+    r=$?
+    [ "$r" -eq 127 ] && break
+    rc=$r
 done
 if [ "$rc" -eq {requeue} ]; then
     if [ "${{SLURM_RESTART_COUNT:-0}}" -lt {max_restarts} ]; then
         # Requeueing sends this script SIGTERM at once: the checkpoint is already safe.
         trap '' TERM
         echo "checkpointed; requeueing ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"
-        scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"
+        scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}" || exit {requeue}
         exit 0
     fi
     echo "checkpointed, but {max_restarts} restarts are used up: resubmit the sweep to continue" >&2
