@@ -229,6 +229,10 @@ fn run(args: RunArgs) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    // Output piped into `head` and the like: end quietly when the reader goes, as Unix tools do,
+    // instead of panicking on a failed print.
+    // SAFETY: setting a signal's disposition to the default before any thread is started.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match Cli::parse().command {
         Cmd::Run(args) => run(args)?,
         Cmd::Bench { samples, seed } => {

@@ -367,6 +367,10 @@ fn eval_model(
 }
 
 fn main() -> anyhow::Result<()> {
+    // Output piped into `head` and the like: end quietly when the reader goes, as Unix tools do,
+    // instead of panicking on a failed print.
+    // SAFETY: setting a signal's disposition to the default before any thread is started.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match Cli::parse().command {
         Some(Command::EnvReplay { env, input }) => env_replay(&env, &input),
         Some(Command::Train(args)) => train(&args),
