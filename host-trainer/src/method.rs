@@ -77,3 +77,20 @@ impl Method {
             .expect("every actor and target pair is a method")
     }
 }
+
+/// The tasks in the order of the paper's table columns.
+pub const PAPER_TASKS: [&str; 5] = [
+    "InvertedDoublePendulum-v4",
+    "Ant-v4",
+    "HalfCheetah-v4",
+    "Hopper-v4",
+    "Walker2d-v4",
+];
+
+/// A task's column in the paper's tables (unknown tasks after them).
+pub fn task_rank(env: &str) -> usize {
+    PAPER_TASKS
+        .iter()
+        .position(|t| *t == env)
+        .unwrap_or(PAPER_TASKS.len())
+}

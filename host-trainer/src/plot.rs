@@ -2,7 +2,7 @@
 //! ±std band, in colours that colour-blind readers can tell apart; PNG and SVG.
 
 use crate::config::TrainConfig;
-use crate::method::Method;
+use crate::method::{Method, task_rank};
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
@@ -71,43 +71,6 @@ fn read_series(dir: &Path, metric: Option<&str>) -> Result<EvalCurve> {
     Ok(rows)
 }
 
-/// The run folders among `paths`: each a run folder (with config.toml) or a folder of them.
-fn run_dirs(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.join("config.toml").is_file() {
-            out.push(p.clone());
-            continue;
-        }
-        let mut sub: Vec<PathBuf> = std::fs::read_dir(p)
-            .with_context(|| format!("reading {}", p.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|d| d.join("config.toml").is_file() && d.join("evals.csv").is_file())
-            .collect();
-        if sub.is_empty() {
-            bail!(
-                "{} is neither a run folder nor a folder of runs",
-                p.display()
-            );
-        }
-        sub.sort();
-        out.extend(sub);
-    }
-    Ok(out)
-}
-
-/// The paper's task order, then any other.
-fn task_rank(env: &str) -> usize {
-    const ORDER: [&str; 5] = [
-        "InvertedDoublePendulum-v4",
-        "Ant-v4",
-        "HalfCheetah-v4",
-        "Hopper-v4",
-        "Walker2d-v4",
-    ];
-    ORDER.iter().position(|t| *t == env).unwrap_or(ORDER.len())
-}
-
 /// The paper's method order.
 fn method_rank(method: &str) -> usize {
     Method::from_name(method).map_or(Method::ALL.len(), |m| m as usize)
@@ -162,7 +125,7 @@ fn step_label(x: &f64) -> String {
 /// Groups runs by (env, method) and averages their curves (returns, or the `metric` column of
 /// metrics.csv) over the common steps; `runs` may name run folders or folders of them.
 pub fn curves(runs: &[PathBuf], metric: Option<&str>) -> Result<Vec<Curve>> {
-    let runs = run_dirs(runs)?;
+    let runs = crate::run_dir::run_folders(runs)?;
     let mut groups: BTreeMap<(String, String), Vec<EvalCurve>> = BTreeMap::new();
     for dir in &runs {
         let cfg_path = dir.join("config.toml");

@@ -108,3 +108,32 @@ fn tmp_path(path: &Path) -> PathBuf {
 fn with_path(e: io::Error, doing: &str, path: &Path) -> io::Error {
     io::Error::new(e.kind(), format!("{doing} {}: {e}", path.display()))
 }
+
+/// The run folders among `paths`: each is a run folder (with a config.toml) or a folder of them
+/// (a sweep's output, a `results/` copy), sorted within each folder.
+pub fn run_folders(paths: &[PathBuf]) -> Result<Vec<PathBuf>, io::Error> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.join(CONFIG).is_file() {
+            out.push(p.clone());
+            continue;
+        }
+        let mut sub: Vec<PathBuf> = std::fs::read_dir(p)
+            .map_err(|e| with_path(e, "reading", p))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|d| d.join(CONFIG).is_file() && d.join(EVALS).is_file())
+            .collect();
+        if sub.is_empty() {
+            return Err(io::Error::new(
+                io::ErrorKind::NotFound,
+                format!(
+                    "{} is neither a run folder nor a folder of runs",
+                    p.display()
+                ),
+            ));
+        }
+        sub.sort();
+        out.extend(sub);
+    }
+    Ok(out)
+}

@@ -4,7 +4,7 @@
 //! baseline, each with a stratified-bootstrap 95 % interval.
 
 use crate::config::TrainConfig;
-use crate::method::Method;
+use crate::method::{Method, task_rank};
 use crate::run_dir::CONFIG;
 use crate::stats::{self, BootstrapConfig, IntervalEstimate, ScoreMatrix};
 use crate::sweep::status::read_evals;
@@ -21,15 +21,6 @@ Eq. 12): (mean over tasks of method / baseline − 1) · 100 %. Normalised score
 IQM: interquartile mean of the normalised scores of all runs and tasks; P(>base): probability \
 that a run of the method beats one of the baseline on a task, averaged over tasks; [low, high]: \
 stratified-bootstrap 95 % percentile intervals (runs resampled within tasks).";
-
-/// The paper's column order.
-const PAPER_ORDER: [&str; 5] = [
-    "InvertedDoublePendulum-v4",
-    "Ant-v4",
-    "HalfCheetah-v4",
-    "Hopper-v4",
-    "Walker2d-v4",
-];
 
 /// One finished (or partial) run as the table sees it.
 #[derive(Clone, Debug, PartialEq)]
@@ -53,26 +44,7 @@ pub struct RunScore {
 /// Run folders among `paths`: each is a run folder (with config.toml and evals.csv) or a folder
 /// of them (e.g. a sweep's `out`).
 pub fn collect(paths: &[PathBuf]) -> Result<Vec<RunScore>> {
-    let mut dirs = Vec::new();
-    for p in paths {
-        if p.join(CONFIG).is_file() {
-            dirs.push(p.clone());
-        } else {
-            let mut sub: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("reading {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|d| d.join(CONFIG).is_file())
-                .collect();
-            if sub.is_empty() {
-                bail!(
-                    "{} is neither a run folder nor a folder of runs",
-                    p.display()
-                );
-            }
-            sub.sort();
-            dirs.extend(sub);
-        }
-    }
+    let dirs = crate::run_dir::run_folders(paths)?;
     let mut runs = Vec::new();
     for dir in dirs {
         let text = std::fs::read_to_string(dir.join(CONFIG))?;
@@ -149,13 +121,7 @@ pub fn build(runs: &[RunScore], baseline: Method, boot: &BootstrapConfig) -> Res
             tasks.push(r.task.clone());
         }
     }
-    let rank = |t: &String| {
-        PAPER_ORDER
-            .iter()
-            .position(|p| p == t)
-            .unwrap_or(PAPER_ORDER.len())
-    };
-    tasks.sort_by_key(rank);
+    tasks.sort_by_key(|t| task_rank(t));
     let methods: Vec<Method> = Method::ALL
         .into_iter()
         .filter(|m| runs.iter().any(|r| r.method == *m))
@@ -428,13 +394,7 @@ pub fn energy_table(
     }
     let mut tasks: Vec<String> = by.keys().map(|(t, _)| t.clone()).collect();
     tasks.dedup();
-    let rank = |t: &String| {
-        PAPER_ORDER
-            .iter()
-            .position(|p| p == t)
-            .unwrap_or(PAPER_ORDER.len())
-    };
-    tasks.sort_by_key(rank);
+    tasks.sort_by_key(|t| task_rank(t));
     let methods: Vec<String> = Method::ALL
         .into_iter()
         .filter(|m| by.keys().any(|(_, k)| k == m))
