@@ -142,21 +142,22 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
         floats(&h.action_low),
         floats(&h.action_high),
     );
+    let weights = |w: &Weights<'_>| match *w {
+        Weights::F32(w) => format!("Weights::F32({})", slice(w)),
+        Weights::I16 { w, shift } => format!(
+            "Weights::I16 {{ w: {}, shift: {shift} }}",
+            blob(w.as_ptr().cast(), w.len())
+        ),
+        Weights::I8 { w, shift } => format!(
+            "Weights::I8 {{ w: {}, shift: {shift} }}",
+            blob(w.as_ptr().cast(), w.len())
+        ),
+    };
     let layers = m
         .layers
         .iter()
         .map(|l| {
-            let weights = match l.weights {
-                Weights::F32(w) => format!("Weights::F32({})", slice(w)),
-                Weights::I16 { w, shift } => format!(
-                    "Weights::I16 {{ w: {}, shift: {shift} }}",
-                    blob(w.as_ptr().cast(), w.len())
-                ),
-                Weights::I8 { w, shift } => format!(
-                    "Weights::I8 {{ w: {}, shift: {shift} }}",
-                    blob(w.as_ptr().cast(), w.len())
-                ),
-            };
+            let weights = weights(&l.weights);
             format!(
                 "snn_core::model::Layer {{ inputs: {}, outputs: {}, weights: {weights}, \
                  bias: {}, bias_q: {} }}",
@@ -203,12 +204,32 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
         ),
         None => "None".into(),
     };
+    let a = &m.arch;
+    let arch = format!(
+        "snn_core::Architecture {{ encoder: snn_core::Encoder::{:?}, \
+         decoder: snn_core::Decoder::{:?}, mem_decay: {}, intra: {}, intra_shift: {} }}",
+        a.encoder,
+        a.decoder,
+        f(a.mem_decay),
+        a.intra,
+        a.intra_shift
+    );
+    let intra = match &m.intra {
+        Some(i) => format!(
+            "Some(snn_core::model::Intra {{ weights: {}, bias: {}, bias_q: {} }})",
+            weights(&i.weights),
+            slice(i.bias),
+            islice(i.bias_q)
+        ),
+        None => "None".into(),
+    };
     format!(
         "use snn_core::model::Weights;\n{text_fn}\n\
          /// The embedded model as `Model::from_bytes` returned it to build.rs.\n\
          pub static MODEL: snn_core::Model<'static> = snn_core::Model {{\n    header: {header},\n    \
          enc_mu: {},\n    enc_sigma: {},\n    layers: heapless::Vec::from_array([\n        {layers}\n    ]),\n    \
-         dec_w: {},\n    dec_b: {},\n    fixed: {fixed},\n    provenance: {provenance},\n}};\n",
+         dec_w: {},\n    dec_b: {},\n    fixed: {fixed},\n    arch: {arch},\n    intra: {intra},\n    \
+         provenance: {provenance},\n}};\n",
         slice(m.enc_mu),
         slice(m.enc_sigma),
         slice(m.dec_w),

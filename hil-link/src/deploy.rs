@@ -7,7 +7,9 @@
 use crate::msg::{InferFault, MAX_OBS, MAX_OUTPUT_COUNTS, ModelFault};
 use core::fmt;
 use snn_core::model::{self, MAX_ACT, MAX_HIDDEN, MAX_POP, MAX_TIMESTEPS, MAX_WIDTH};
-use snn_core::{F32Path, FixedActor, FixedPath, Model, NeuronKind, WeightFormat, Workspace};
+use snn_core::{
+    Encoder, F32Path, FixedActor, FixedPath, Model, NeuronKind, WeightFormat, Workspace,
+};
 
 /// Neuron-state words of a controller's workspace (an Ant-shaped DN model needs about 2.4 k).
 pub const WORKSPACE_STATE: usize = 8192;
@@ -55,6 +57,8 @@ pub fn model_crc(bytes: &[u8]) -> u32 {
 pub struct ActorShape<'a> {
     /// Neuron model of the spiking layers (it sets the state words per neuron).
     pub neuron: NeuronKind,
+    /// What drives the first layer (the current encoder keeps that layer's currents).
+    pub encoder: Encoder,
     /// Observation dimension.
     pub obs_dim: usize,
     /// Action dimension.
@@ -252,7 +256,9 @@ pub fn check_shape(shape: &ActorShape<'_>) -> Result<(), LimitError> {
     }
     at_most(Quantity::OutputNeurons, output, Limit::WorkspaceWidth)?;
     at_most(Quantity::OutputNeurons, output, Limit::MaxOutputCounts)?;
-    let words = model::state_words(s.neuron, encoder, s.hidden.iter().sum::<usize>() + output);
+    let first = s.hidden.first().copied().unwrap_or(output);
+    let spiking = s.hidden.iter().sum::<usize>() + output;
+    let words = model::state_words(s.neuron, s.encoder, encoder, first, spiking);
     at_most(Quantity::StateWords, words, Limit::WorkspaceState)
 }
 

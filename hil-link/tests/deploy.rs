@@ -6,7 +6,9 @@ use hil_link::{
     ActorShape, LimitError, Quant, WORKSPACE_STATE, WORKSPACE_WIDTH, check_shape, load_model,
 };
 use proptest::prelude::*;
-use snn_core::{AlignedBuf, NeuronKind, WeightFormat, random_spec_pop};
+use snn_core::{
+    AlignedBuf, Architecture, Encoder, NeuronKind, WeightFormat, random_spec_pop, with_architecture,
+};
 
 /// A random quantised model of `shape`, if a model file can express it at all.
 fn model_bytes(shape: &ActorShape<'_>, seed: u64, format: WeightFormat) -> Option<Vec<u8>> {
@@ -20,7 +22,11 @@ fn model_bytes(shape: &ActorShape<'_>, seed: u64, format: WeightFormat) -> Optio
         2.0,
     );
     spec.timesteps = u8::try_from(shape.timesteps).ok()?;
-    spec.to_bytes(format).ok()
+    let arch = Architecture {
+        encoder: shape.encoder,
+        ..Architecture::POPSAN
+    };
+    with_architecture(spec, arch, seed).to_bytes(format).ok()
 }
 
 fn loads_on_a_controller(shape: &ActorShape<'_>, seed: u64, format: WeightFormat) -> bool {
@@ -30,6 +36,7 @@ fn loads_on_a_controller(shape: &ActorShape<'_>, seed: u64, format: WeightFormat
 
 const HOPPER: ActorShape<'static> = ActorShape {
     neuron: NeuronKind::Lif,
+    encoder: Encoder::Spike,
     obs_dim: 11,
     act_dim: 3,
     enc_pop: 10,
@@ -85,6 +92,7 @@ fn state_words_are_counted_as_the_workspace_lays_them_out() {
     // is exactly the controller's 8192 words.
     let exact = ActorShape {
         neuron: NeuronKind::Dn,
+        encoder: Encoder::Spike,
         obs_dim: 1,
         act_dim: 1,
         enc_pop: 1,
@@ -104,6 +112,28 @@ fn state_words_are_counted_as_the_workspace_lays_them_out() {
         Err(LimitError {
             quantity: Quantity::StateWords,
             value: WORKSPACE_STATE + 3,
+            limit: Limit::WorkspaceState
+        })
+    );
+    assert!(!loads_on_a_controller(&over, 1, WeightFormat::I8));
+    // The current encoder also keeps the first layer's currents: 1000 more words.
+    let current = ActorShape {
+        encoder: Encoder::Current,
+        hidden: &[1000, 1000, 720 - 334],
+        ..exact
+    };
+    assert_eq!(2 + 1000 + 3 * (1000 + 1000 + 386 + 10), WORKSPACE_STATE - 2);
+    assert_eq!(check_shape(&current), Ok(()));
+    assert!(loads_on_a_controller(&current, 1, WeightFormat::I8));
+    let over = ActorShape {
+        hidden: &[1000, 1000, 720 - 333],
+        ..current
+    };
+    assert_eq!(
+        check_shape(&over),
+        Err(LimitError {
+            quantity: Quantity::StateWords,
+            value: WORKSPACE_STATE + 1,
             limit: Limit::WorkspaceState
         })
     );
@@ -165,8 +195,10 @@ proptest! {
         (neuron, [timesteps, obs_dim, act_dim, enc_pop, dec_pop], hidden) in shape_sizes(),
         seed in any::<u64>(),
         i8 in any::<bool>(),
+        current in any::<bool>(),
     ) {
-        let shape = ActorShape { neuron, obs_dim, act_dim, enc_pop, dec_pop, hidden: &hidden, timesteps };
+        let encoder = if current { Encoder::Current } else { Encoder::Spike };
+        let shape = ActorShape { neuron, encoder, obs_dim, act_dim, enc_pop, dec_pop, hidden: &hidden, timesteps };
         let widths: Vec<usize> = std::iter::once(obs_dim * enc_pop)
             .chain(hidden.iter().copied())
             .chain(std::iter::once(act_dim * dec_pop))

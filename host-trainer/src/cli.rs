@@ -6,7 +6,7 @@ use clap::builder::PossibleValuesParser;
 use clap::{Args, Parser, Subcommand};
 use hil_link::Quant;
 use host_trainer::config::{ActorKind, TargetKind};
-use host_trainer::spiking::ResetGrad;
+use host_trainer::spiking::{IntraConnections, ResetGrad};
 use host_trainer::td3::ProxyLoss;
 
 /// Training of spiking actors with TD3 on the Gymnasium MuJoCo v4 tasks.
@@ -364,6 +364,23 @@ pub struct TrainArgs {
     /// Reset-path gradient: `through` (autograd, default) or `detached`.
     #[arg(long, value_enum)]
     pub reset_grad: Option<ResetGrad>,
+    /// First-layer input: `spike` (population spikes) or `current` (MDC-SAN: the stimulations).
+    #[arg(long, value_parser = PossibleValuesParser::new(["spike", "current"]))]
+    pub encoder: Option<String>,
+    /// Action readout: `rate` (firing rates), `last-mem` (ILC-SAN), `mean-mem` or `max-mem`.
+    #[arg(long, value_parser = PossibleValuesParser::new(["rate", "last-mem", "mean-mem", "max-mem"]))]
+    pub decoder: Option<String>,
+    /// Leak of the membrane decoder's integrator (1: none).
+    #[arg(long)]
+    pub mem_decay: Option<f32>,
+    /// Intra-layer connections of the output population (ILC-SAN: `full`) or an ablation.
+    #[arg(long, value_enum)]
+    pub intra: Option<IntraConnections>,
+    /// Training settings: `pt` (the PT framework's, default) or `published` (the PopSAN TD3 code's,
+    /// which pop-SAN, MDC-SAN and ILC-SAN used: actor lr 1e-4, critic lr 1e-3, batch 100); the
+    /// flags above override either.
+    #[arg(long, value_enum)]
+    pub recipe: Option<Recipe>,
     /// Threads for the updates.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -386,6 +403,11 @@ impl TrainArgs {
                     $table.insert($key.into(), toml::Value::try_from(v)?);
                 }
             };
+        }
+        if self.recipe == Some(Recipe::Published) {
+            t.insert("actor_lr".into(), toml::Value::Float(1e-4));
+            t.insert("critic_lr".into(), toml::Value::Float(1e-3));
+            td3.insert("batch_size".into(), toml::Value::Integer(100));
         }
         put!(t, "env", self.env);
         put!(t, "actor", self.actor);
@@ -422,6 +444,10 @@ impl TrainArgs {
             self.dn_theta_u_sign.as_ref().map(|s| capitalise(s))
         );
         put!(t, "reset_grad", self.reset_grad);
+        put!(t, "encoder", self.encoder.as_ref().map(|s| capitalise(s)));
+        put!(t, "decoder", self.decoder.as_ref().map(|s| variant_name(s)));
+        put!(t, "mem_decay", self.mem_decay);
+        put!(t, "intra", self.intra);
         put!(t, "threads", self.threads);
         put!(t, "log_every", self.log_every);
         put!(t, "checkpoint_every", self.checkpoint_every);
@@ -430,6 +456,20 @@ impl TrainArgs {
         }
         Ok(t)
     }
+}
+
+/// A set of training settings, applied before the individual flags.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recipe {
+    /// The Proxy Target framework's settings (the paper's reruns of every baseline).
+    Pt,
+    /// The PopSAN TD3 code's optimiser settings, which the baselines' own papers used.
+    Published,
+}
+
+/// `last-mem` → `LastMem`: snn-core's variant name for a kebab-case flag value.
+fn variant_name(s: &str) -> String {
+    s.split('-').map(capitalise).collect()
 }
 
 /// snn-core's enums serialise by variant name (`Plus`); the flag takes `plus`.

@@ -1,11 +1,11 @@
 //! The training configuration: every hyper-parameter, with the paper's defaults per neuron kind.
 
 use crate::method::Method;
-use crate::spiking::ResetGrad;
+use crate::spiking::{IntraConnections, ResetGrad};
 use crate::td3::{Hyper, ProxyLoss};
 use serde::{Deserialize, Serialize};
-use snn_core::NeuronKind;
 use snn_core::neuron::DnThetaUSign;
+use snn_core::{Decoder, Encoder, NeuronKind};
 use std::path::PathBuf;
 
 /// The actor network.
@@ -18,6 +18,14 @@ pub enum ActorKind {
     Clif,
     /// Spiking actor with dynamic neurons.
     Dn,
+    /// pop-SAN (Tang et al. 2021): CLIF neurons, spike encoder, rate decoder.
+    PopSan,
+    /// MDC-SAN (Zhang et al. 2022): DN neurons with the published θu sign (minus), the current
+    /// encoder, rate decoder.
+    MdcSan,
+    /// ILC-SAN (Chen et al. 2024): CLIF neurons, spike encoder, intra-layer connections in the
+    /// output population, last-membrane decoder.
+    IlcSan,
     /// TD3's ANN actor.
     Ann,
 }
@@ -28,8 +36,34 @@ impl ActorKind {
         match self {
             ActorKind::Lif => Some(NeuronKind::Lif),
             ActorKind::Clif => Some(NeuronKind::Clif),
-            ActorKind::Dn => Some(NeuronKind::Dn),
+            ActorKind::Dn | ActorKind::MdcSan => Some(NeuronKind::Dn),
+            ActorKind::PopSan | ActorKind::IlcSan => Some(NeuronKind::Clif),
             ActorKind::Ann => None,
+        }
+    }
+
+    /// The published architecture of a baseline preset: encoder, decoder, intra-layer
+    /// connections and DN θu sign (PopSAN's for the plain neuron kinds).
+    pub fn architecture(self) -> (Encoder, Decoder, IntraConnections, DnThetaUSign) {
+        match self {
+            ActorKind::MdcSan => (
+                Encoder::Current,
+                Decoder::Rate,
+                IntraConnections::None,
+                DnThetaUSign::Minus,
+            ),
+            ActorKind::IlcSan => (
+                Encoder::Spike,
+                Decoder::LastMem,
+                IntraConnections::Full,
+                DnThetaUSign::Plus,
+            ),
+            _ => (
+                Encoder::Spike,
+                Decoder::Rate,
+                IntraConnections::None,
+                DnThetaUSign::Plus,
+            ),
         }
     }
 
@@ -39,6 +73,9 @@ impl ActorKind {
             ActorKind::Lif => "lif",
             ActorKind::Clif => "clif",
             ActorKind::Dn => "dn",
+            ActorKind::PopSan => "pop-san",
+            ActorKind::MdcSan => "mdc-san",
+            ActorKind::IlcSan => "ilc-san",
             ActorKind::Ann => "ann",
         }
     }
@@ -106,6 +143,18 @@ pub struct TrainConfig {
     pub dec_pop: usize,
     /// DN θu sign convention.
     pub dn_theta_u_sign: DnThetaUSign,
+    /// What drives the first spiking layer (absent in files from before the baselines: spikes).
+    #[serde(default = "spike_encoder", skip_serializing_if = "is_spike_encoder")]
+    pub encoder: Encoder,
+    /// How actions are read from the output population (absent: the rate decoder).
+    #[serde(default = "rate_decoder", skip_serializing_if = "is_rate_decoder")]
+    pub decoder: Decoder,
+    /// Leak of the membrane decoder's integrator (absent: 1, no leak).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub mem_decay: f32,
+    /// Intra-layer connections of the output population (absent: none).
+    #[serde(default = "no_intra", skip_serializing_if = "is_no_intra")]
+    pub intra: IntraConnections,
     /// Gradient through the reset term.
     pub reset_grad: ResetGrad,
     /// Threads for the updates.
@@ -121,12 +170,16 @@ pub struct TrainConfig {
 impl TrainConfig {
     /// The paper's settings (Tables 5-7, authors' code) for an env, actor and target.
     pub fn paper(env: &str, actor: ActorKind, target: TargetKind) -> Self {
-        // Table 5: proxy (512,512) with lr 1e-3 for LIF; CLIF (800,600) except on IDP, lr 3e-3; DN lr 3e-3.
-        let (proxy_hidden, proxy_lr) = match actor {
-            ActorKind::Clif if !env.starts_with("InvertedDoublePendulum") => (vec![800, 600], 3e-3),
-            ActorKind::Clif | ActorKind::Dn => (vec![512, 512], 3e-3),
-            ActorKind::Lif | ActorKind::Ann => (vec![512, 512], 1e-3),
+        // Table 5: proxy (512,512) with lr 1e-3 for LIF; CLIF (800,600) except on IDP, lr 3e-3; DN
+        // lr 3e-3. The baselines' presets take their neuron's row.
+        let (proxy_hidden, proxy_lr) = match actor.neuron() {
+            Some(NeuronKind::Clif) if !env.starts_with("InvertedDoublePendulum") => {
+                (vec![800, 600], 3e-3)
+            }
+            Some(NeuronKind::Clif | NeuronKind::Dn) => (vec![512, 512], 3e-3),
+            Some(NeuronKind::Lif) | None => (vec![512, 512], 1e-3),
         };
+        let (encoder, decoder, intra, dn_theta_u_sign) = actor.architecture();
         // sfujim's run_experiments.sh starts the pendulums after 1000 random steps; the paper shows
         // IDP over 5e4 steps, so its default budget is short (the others train for 1e6).
         let idp = env.starts_with("InvertedDoublePendulum");
@@ -159,7 +212,11 @@ impl TrainConfig {
             timesteps: 5,
             enc_pop: 10,
             dec_pop: 10,
-            dn_theta_u_sign: DnThetaUSign::Plus,
+            dn_theta_u_sign,
+            encoder,
+            decoder,
+            mem_decay: 1.0,
+            intra,
             reset_grad: ResetGrad::Through,
             threads: 2,
             log_every: 1_000,
@@ -254,6 +311,18 @@ impl TrainConfig {
                 )));
             }
         }
+        if !(0.0..=1.0).contains(&self.mem_decay) {
+            return Err(ConfigError::Invalid(format!(
+                "mem_decay must lie in [0, 1], got {}",
+                self.mem_decay
+            )));
+        }
+        if self.decoder == Decoder::Rate && self.mem_decay != 1.0 {
+            return Err(ConfigError::Invalid(
+                "mem_decay applies to the membrane decoders (last-mem, mean-mem, max-mem), not rate"
+                    .into(),
+            ));
+        }
         if !(0.0..=1.0).contains(&self.td3.tau) || !(0.0..=1.0).contains(&self.td3.gamma) {
             return Err(ConfigError::Invalid(
                 "tau and gamma must lie in [0, 1]".into(),
@@ -271,6 +340,7 @@ impl TrainConfig {
         let env = mujoco_tasks::make(&self.env).map_err(|e| ConfigError::Invalid(e.to_string()))?;
         let shape = hil_link::ActorShape {
             neuron,
+            encoder: self.encoder,
             obs_dim: env.obs_dim(),
             act_dim: env.action_dim(),
             enc_pop: self.enc_pop,
@@ -288,6 +358,38 @@ impl TrainConfig {
     pub fn method(&self) -> String {
         Method::of(self.actor, self.target).name().to_string()
     }
+}
+
+fn spike_encoder() -> Encoder {
+    Encoder::Spike
+}
+
+fn is_spike_encoder(e: &Encoder) -> bool {
+    *e == Encoder::Spike
+}
+
+fn rate_decoder() -> Decoder {
+    Decoder::Rate
+}
+
+fn is_rate_decoder(d: &Decoder) -> bool {
+    *d == Decoder::Rate
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+fn is_one(x: &f32) -> bool {
+    *x == 1.0
+}
+
+fn no_intra() -> IntraConnections {
+    IntraConnections::None
+}
+
+fn is_no_intra(i: &IntraConnections) -> bool {
+    *i == IntraConnections::None
 }
 
 fn short_env(env: &str) -> String {

@@ -60,6 +60,11 @@ pub fn spiking_config(cfg: &TrainConfig) -> Option<SpikingConfig> {
         enc_threshold: snn_core::encoder::REFERENCE_THRESHOLD,
         reset_grad: cfg.reset_grad,
         surrogate: Surrogate::REFERENCE,
+        encoder: cfg.encoder,
+        decoder: cfg.decoder,
+        mem_decay: cfg.mem_decay,
+        intra: cfg.intra,
+        intra_grad: crate::spiking::ResetGrad::Through,
     })
 }
 

@@ -21,19 +21,37 @@ pub enum Method {
     PtClif,
     /// Proxy target, DN neurons.
     PtDn,
+    /// pop-SAN as published (Polyak target).
+    PopSan,
+    /// MDC-SAN as published (Polyak target).
+    MdcSan,
+    /// ILC-SAN as published (Polyak target).
+    IlcSan,
+    /// pop-SAN's actor with the proxy target.
+    PtPopSan,
+    /// MDC-SAN's actor with the proxy target.
+    PtMdcSan,
+    /// ILC-SAN's actor with the proxy target.
+    PtIlcSan,
 }
 
 impl Method {
     /// Every method, in the paper's table order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 14] = [
         Method::Td3,
         Method::PnAnn,
         Method::Lif,
         Method::Clif,
         Method::Dn,
+        Method::PopSan,
+        Method::MdcSan,
+        Method::IlcSan,
         Method::PtLif,
         Method::PtClif,
         Method::PtDn,
+        Method::PtPopSan,
+        Method::PtMdcSan,
+        Method::PtIlcSan,
     ];
 
     /// The name used in plans, run ids and tables.
@@ -47,6 +65,12 @@ impl Method {
             Method::PtLif => "pt-lif",
             Method::PtClif => "pt-clif",
             Method::PtDn => "pt-dn",
+            Method::PopSan => "pop-san",
+            Method::MdcSan => "mdc-san",
+            Method::IlcSan => "ilc-san",
+            Method::PtPopSan => "pt-pop-san",
+            Method::PtMdcSan => "pt-mdc-san",
+            Method::PtIlcSan => "pt-ilc-san",
         }
     }
 
@@ -66,6 +90,12 @@ impl Method {
             Method::PtLif => (ActorKind::Lif, TargetKind::Proxy),
             Method::PtClif => (ActorKind::Clif, TargetKind::Proxy),
             Method::PtDn => (ActorKind::Dn, TargetKind::Proxy),
+            Method::PopSan => (ActorKind::PopSan, TargetKind::Polyak),
+            Method::MdcSan => (ActorKind::MdcSan, TargetKind::Polyak),
+            Method::IlcSan => (ActorKind::IlcSan, TargetKind::Polyak),
+            Method::PtPopSan => (ActorKind::PopSan, TargetKind::Proxy),
+            Method::PtMdcSan => (ActorKind::MdcSan, TargetKind::Proxy),
+            Method::PtIlcSan => (ActorKind::IlcSan, TargetKind::Proxy),
         }
     }
 

@@ -1,24 +1,74 @@
-//! Same actor, two implementations: the trainer's batched spiking actor against snn-core.
+//! Same actor, two implementations: the trainer's batched spiking actor against snn-core, for
+//! every neuron kind and the baselines' architectures (current encoder, intra-layer connections,
+//! membrane decoders).
 
 use host_trainer::nn::{GemmEngine, TanhScale};
-use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
+use host_trainer::spiking::{IntraConnections, SpikeProducts, SpikingActor, SpikingConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use snn_core::neuron::{DnThetaUSign, NeuronParams};
 use snn_core::{
-    AlignedBuf, Counters, F32Actor, F32Path, FixedActor, FixedPath, NeuronKind, Q16, WeightFormat,
-    Workspace,
+    AlignedBuf, Counters, Decoder, Encoder, F32Actor, F32Path, FixedActor, FixedPath, NeuronKind,
+    Q16, WeightFormat, Workspace,
 };
 
 const OBS: usize = 11;
 const ACT: usize = 3;
 const ROWS: usize = 64;
 
+/// The architectures compared: the three neurons with PopSAN's encoder and decoder, MDC-SAN's,
+/// ILC-SAN's, and the other membrane readouts with an intra-layer ablation.
+fn cases() -> Vec<(&'static str, SpikingConfig)> {
+    let r = SpikingConfig::reference;
+    vec![
+        ("LIF", r(NeuronKind::Lif)),
+        ("CLIF (pop-SAN)", r(NeuronKind::Clif)),
+        ("DN", r(NeuronKind::Dn)),
+        (
+            "MDC-SAN",
+            SpikingConfig {
+                neuron: NeuronParams {
+                    dn_theta_u_sign: DnThetaUSign::Minus,
+                    ..NeuronParams::reference(NeuronKind::Dn)
+                },
+                encoder: Encoder::Current,
+                ..r(NeuronKind::Dn)
+            },
+        ),
+        (
+            "ILC-SAN",
+            SpikingConfig {
+                decoder: Decoder::LastMem,
+                intra: IntraConnections::Full,
+                ..r(NeuronKind::Clif)
+            },
+        ),
+        (
+            "LIF, max-mem, no-self",
+            SpikingConfig {
+                decoder: Decoder::MaxMem,
+                intra: IntraConnections::NoSelf,
+                ..r(NeuronKind::Lif)
+            },
+        ),
+        (
+            "LIF, current encoder, mean-mem with leak",
+            SpikingConfig {
+                decoder: Decoder::MeanMem,
+                mem_decay: 0.75,
+                encoder: Encoder::Current,
+                ..r(NeuronKind::Lif)
+            },
+        ),
+    ]
+}
+
 /// A Hopper-shaped actor whose weights are scaled so layers fire at 15-40 %, as trained ones do.
-fn actor(kind: NeuronKind, seed: u64) -> SpikingActor {
+fn actor(cfg: &SpikingConfig, seed: u64) -> SpikingActor {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let bounds = TanhScale::symmetric(1.0, ACT).unwrap();
-    let mut a =
-        SpikingActor::new(OBS, bounds, SpikingConfig::reference(kind), ROWS, &mut rng).unwrap();
+    let kind = cfg.neuron.kind;
+    let mut a = SpikingActor::new(OBS, bounds, cfg.clone(), ROWS, &mut rng).unwrap();
     let gain = if kind == NeuronKind::Dn { 1.0 } else { 2.0 };
     for l in a.layers().to_vec() {
         a.params.values[l.weight.clone()]
@@ -28,8 +78,14 @@ fn actor(kind: NeuronKind, seed: u64) -> SpikingActor {
             .iter_mut()
             .for_each(|b| *b += 0.15);
     }
+    // Decoder outputs mostly inside tanh's slope, so actions show every difference: a membrane
+    // integrator sums T timesteps' drive where the rate decoder averages them.
+    let dec_gain = match cfg.decoder {
+        Decoder::Rate => 3.0,
+        _ => 3.0 / cfg.timesteps as f32,
+    };
     let (dw, _) = a.decoder_ranges();
-    a.params.values[dw].iter_mut().for_each(|w| *w *= 3.0);
+    a.params.values[dw].iter_mut().for_each(|w| *w *= dec_gain);
     // Deployment comparisons need the deployed summation order.
     a.set_spike_products(SpikeProducts::Event);
     a
@@ -62,8 +118,8 @@ fn trainer_counts(a: &SpikingActor) -> Vec<u8> {
 
 #[test]
 fn exported_actor_runs_identically_in_snn_core_f32() {
-    for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
-        let mut a = actor(kind, 5);
+    for (kind, cfg) in cases() {
+        let mut a = actor(&cfg, 5);
         let obs = observations(6);
         let actions = a.forward(&GemmEngine::SEQUENTIAL, &obs).to_vec();
         let rates = a.firing_rates();
@@ -79,7 +135,7 @@ fn exported_actor_runs_identically_in_snn_core_f32() {
         let buf = AlignedBuf::new(&bytes);
         let model = buf.model().unwrap();
         let core = F32Actor::new(&model).unwrap();
-        let mut ws = Box::new(Workspace::<F32Path, 2048, 256>::new());
+        let mut ws = Box::new(Workspace::<F32Path, 4096, 256>::new());
         let n_out = ACT * a.config.dec_pop;
         let mut worst = 0f32;
         for b in 0..ROWS {
@@ -107,8 +163,8 @@ fn exported_actor_runs_identically_in_snn_core_f32() {
 
 #[test]
 fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
-    for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
-        let mut a = actor(kind, 8);
+    for (kind, cfg) in cases() {
+        let mut a = actor(&cfg, 8);
         let obs = observations(9);
         let actions = a.forward(&GemmEngine::SEQUENTIAL, &obs).to_vec();
         let counts = trainer_counts(&a);
@@ -119,7 +175,7 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
         let buf = AlignedBuf::new(&bytes);
         let model = buf.model().unwrap();
         let core = FixedActor::new(&model).unwrap();
-        let mut ws = Box::new(Workspace::<FixedPath, 2048, 256>::new());
+        let mut ws = Box::new(Workspace::<FixedPath, 4096, 256>::new());
         let n_out = ACT * a.config.dec_pop;
         let (mut same, mut err) = (0usize, 0f64);
         for b in 0..ROWS {
@@ -143,10 +199,16 @@ fn exported_actor_runs_in_fixed_point_within_the_agreement_bounds() {
         }
         let agreement = same as f64 / (ROWS * n_out) as f64;
         let mean_err = err / (ROWS * ACT) as f64;
-        println!("{kind:?}: i16 count agreement {agreement:.4}, mean action error {mean_err:.4}");
-        // The bounds snn-core's agreement test justifies for i16 weights.
+        println!("{kind:?}: i16 count agreement {agreement:.4}, mean action error {mean_err:.2e}");
+        // The bounds snn-core's agreement test justifies for i16 weights. A flipped output spike
+        // moves the rate decoder's sum by w/T and a membrane integrator's by w: T times the
+        // action error for the same count agreement.
+        let bound = match cfg.decoder {
+            Decoder::Rate => 0.01,
+            _ => 0.01 * cfg.timesteps as f64,
+        };
         assert!(
-            agreement > 0.985 && mean_err < 0.01,
+            agreement > 0.985 && mean_err < bound,
             "{kind:?}: {agreement} {mean_err}"
         );
     }
@@ -157,8 +219,8 @@ fn dense_spike_products_agree_with_the_event_order() {
     // The GEMM only reorders sums, so currents differ by rounding and a membrane within an ulp
     // or so of the threshold may flip; nearly every output count and action must still match.
     let g = GemmEngine::rayon(2);
-    for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
-        let mut a = actor(kind, 21);
+    for (kind, cfg) in cases() {
+        let mut a = actor(&cfg, 21);
         let obs = observations(22);
         let event = a.forward(&g, &obs).to_vec();
         let event_counts = trainer_counts(&a);

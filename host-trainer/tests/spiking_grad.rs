@@ -3,18 +3,20 @@
 //! Spikes are not differentiable, so the check differentiates a reference network in which every
 //! Heaviside is replaced by the function whose derivative is the rectangular surrogate,
 //! `S = clamp(H − V_th + ½, 0, 1)`, and every encoder spike by its stimulation (`S_t = A`, whose
-//! derivative is the straight-through 1). The production backward pass, fed with that network's
-//! trace, must match central differences of it in f64. The same check must fail when the reset
-//! path is detached or the surrogate's sign is flipped.
+//! derivative is the straight-through 1; the current encoder feeds exactly that). The production
+//! backward pass, fed with that network's trace, must match central differences of it in f64, for
+//! every neuron kind and for the baselines' intra-layer connections and membrane decoders. The
+//! same check must fail when the reset path or the intra-layer recurrence is detached, or the
+//! surrogate's sign is flipped.
 
 use host_trainer::nn::{GemmEngine, TanhScale};
 use host_trainer::spiking::{
-    ResetGrad, SpikeProducts, SpikingActor, SpikingConfig, Surrogate, Trace,
+    IntraConnections, ResetGrad, SpikeProducts, SpikingActor, SpikingConfig, Surrogate, Trace,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use snn_core::NeuronKind;
 use snn_core::neuron::{DnThetaUSign, NeuronParams};
+use snn_core::{Decoder, Encoder, NeuronKind};
 
 const OBS: usize = 3;
 const ACT: usize = 2;
@@ -82,43 +84,62 @@ fn soft_forward(
             }
         }
     }
+    let n_layers = a.layers().len();
+    let (iw_r, ib_r) = a.intra_ranges();
     for (l, layer) in a.layers().iter().enumerate() {
         let (ni, no) = (layer.in_dim, layer.out_dim);
         let w = &p[layer.weight.clone()];
         let bias = &p[layer.bias.clone()];
+        let intra = l + 1 == n_layers && cfg.intra.is_some();
         let mut s_out = vec![0.0; t_steps * ROWS * no];
         let mut h_out = vec![0.0; t_steps * ROWS * no];
         let mut vs_out = vec![0.0; t_steps * ROWS * no];
         for b in 0..ROWS {
-            for k in 0..no {
-                let (mut c, mut h, mut u, mut s) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-                for t in 0..t_steps {
-                    let row = t * ROWS + b;
+            // Timestep-major, so the intra-layer term can read the whole group's last spikes.
+            let (mut c, mut h, mut u, mut s) = (
+                vec![0.0f64; no],
+                vec![0.0f64; no],
+                vec![0.0f64; no],
+                vec![0.0f64; no],
+            );
+            for t in 0..t_steps {
+                let row = t * ROWS + b;
+                let s_prev = s.clone();
+                for k in 0..no {
                     let mut i_in = bias[k];
                     for j in 0..ni {
                         i_in += w[k * ni + j] * spikes[l][row * ni + j];
                     }
+                    if intra {
+                        let (g, i) = (k / pd, k % pd);
+                        let mut it = p[ib_r.start + k];
+                        for jj in g * pd..(g + 1) * pd {
+                            it += p[iw_r.start + jj * pd + i] * s_prev[jj];
+                        }
+                        i_in += it;
+                    }
                     let (lam, alpha) = (n.v_decay as f64, n.i_decay as f64);
+                    let (c, h, u, s) = (&mut c[k], &mut h[k], &mut u[k], &mut s[k]);
                     match n.kind {
-                        NeuronKind::Lif => h = lam * h * (1.0 - s) + i_in,
+                        NeuronKind::Lif => *h = lam * *h * (1.0 - *s) + i_in,
                         NeuronKind::Clif => {
-                            c = alpha * c + i_in;
-                            h = lam * h * (1.0 - s) + c;
+                            *c = alpha * *c + i_in;
+                            *h = lam * *h * (1.0 - *s) + *c;
                         }
                         NeuronKind::Dn => {
-                            c = alpha * c + i_in;
-                            let vp = h * (1.0 - s) + n.dn_v_reset as f64 * s;
-                            let up = u + n.dn_theta_s as f64 * s;
+                            *c = alpha * *c + i_in;
+                            let vp = *h * (1.0 - *s) + n.dn_v_reset as f64 * *s;
+                            let up = *u + n.dn_theta_s as f64 * *s;
                             vs_out[row * no + k] = vp;
-                            let dv = vp * vp - vp - up + c;
+                            let dv = vp * vp - vp - up + *c;
                             let du = n.dn_theta_v as f64 * vp + theta_u * up;
-                            h = vp + dv;
-                            u = up + du;
+                            *h = vp + dv;
+                            *u = up + du;
                         }
                     }
-                    s = clamp(h);
-                    h_out[row * no + k] = h;
-                    s_out[row * no + k] = s;
+                    *s = clamp(*h);
+                    h_out[row * no + k] = *h;
+                    s_out[row * no + k] = *s;
                 }
             }
         }
@@ -131,6 +152,35 @@ fn soft_forward(
     for b in 0..ROWS {
         for k in 0..ACT {
             let mut z = p[db_r.start + k];
+            if cfg.decoder != Decoder::Rate {
+                // m_t = decay·m_{t−1} + Σ_j w_kj·S_kj,t + b_k, read at T, as the mean or extreme.
+                let mut m = 0.0f64;
+                let mut ms = Vec::new();
+                for t in 0..t_steps {
+                    let mut drive = p[db_r.start + k];
+                    for j in k * pd..(k + 1) * pd {
+                        drive += p[dw_r.start + j] * out[(t * ROWS + b) * n_out + j];
+                    }
+                    m = cfg.mem_decay as f64 * m + drive;
+                    ms.push(m);
+                }
+                let (t_max, t_min) = (0..t_steps).fold((0, 0), |(a, i), t| {
+                    (
+                        if ms[t] > ms[a] { t } else { a },
+                        if ms[t] < ms[i] { t } else { i },
+                    )
+                });
+                let (v, pick) = match cfg.decoder {
+                    Decoder::MeanMem => (ms.iter().sum::<f64>() / t_steps as f64, 0),
+                    Decoder::MaxMem if ms[t_max] >= -ms[t_min] => (ms[t_max], t_max),
+                    Decoder::MaxMem => (ms[t_min], t_min),
+                    _ => (m, t_steps - 1),
+                };
+                if let Some(tr) = trace.as_deref_mut() {
+                    tr.mem_pick[b * ACT + k] = pick;
+                }
+                z = v;
+            }
             for j in k * pd..(k + 1) * pd {
                 let rate: f64 = (0..t_steps)
                     .map(|t| out[(t * ROWS + b) * n_out + j])
@@ -139,7 +189,9 @@ fn soft_forward(
                 if let Some(tr) = trace.as_deref_mut() {
                     tr.rate[b * n_out + j] = rate as f32;
                 }
-                z += p[dw_r.start + j] * rate;
+                if cfg.decoder == Decoder::Rate {
+                    z += p[dw_r.start + j] * rate;
+                }
             }
             let tz = z.tanh();
             if let Some(tr) = trace.as_deref_mut() {
@@ -249,6 +301,15 @@ fn check_with(cfg: SpikingConfig, kernel: SpikeProducts) -> f64 {
     *actor.trace_mut() = trace;
     let gw32: Vec<f32> = gw.iter().map(|&x| x as f32).collect();
     actor.backward(&g, &gw32);
+    // An ablation's absent intra-layer terms stay at zero: no gradient, whatever FD says.
+    let frozen = actor.frozen_params();
+    for &i in &frozen {
+        assert_eq!(
+            actor.params.grads[i], 0.0,
+            "frozen parameter {i} has a gradient"
+        );
+        fd[i] = 0.0;
+    }
     let scale = fd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let worst = actor
         .params
@@ -259,6 +320,9 @@ fn check_with(cfg: SpikingConfig, kernel: SpikeProducts) -> f64 {
         .fold(0.0, f64::max);
     worst / scale
 }
+
+/// Largest relative error the exact backward pass may show against f64 central differences.
+const TOLERANCE: f64 = 1e-5;
 
 #[test]
 fn bptt_matches_finite_differences_for_every_neuron_kind() {
@@ -273,7 +337,33 @@ fn bptt_matches_finite_differences_for_every_neuron_kind() {
         ("LIF", config(NeuronKind::Lif)),
         ("CLIF", config(NeuronKind::Clif)),
         ("DN", config(NeuronKind::Dn)),
-        ("DN, paper's θu sign", dn_paper),
+        ("DN, paper's θu sign", dn_paper.clone()),
+        (
+            "MDC-SAN (DN, minus, current encoder)",
+            SpikingConfig {
+                encoder: Encoder::Current,
+                ..dn_paper
+            },
+        ),
+        ("ILC-SAN (CLIF, intra, last-mem)", ilc(NeuronKind::Clif)),
+        ("LIF, intra, last-mem", ilc(NeuronKind::Lif)),
+        ("DN, intra, last-mem", ilc(NeuronKind::Dn)),
+        (
+            "LIF, mean-mem with leak",
+            SpikingConfig {
+                decoder: Decoder::MeanMem,
+                mem_decay: 0.8,
+                ..config(NeuronKind::Lif)
+            },
+        ),
+        (
+            "CLIF, max-mem, no-self intra",
+            SpikingConfig {
+                decoder: Decoder::MaxMem,
+                intra: IntraConnections::NoSelf,
+                ..config(NeuronKind::Clif)
+            },
+        ),
     ];
     for (name, cfg) in cases {
         for kernel in [SpikeProducts::Event, SpikeProducts::Dense] {
@@ -282,10 +372,36 @@ fn bptt_matches_finite_differences_for_every_neuron_kind() {
             // f32 backward against f64 differences: ~1e-7 relative rounding per operation over a
             // few hundred operations per gradient (measured: at most 1.6e-7 of the largest gradient).
             assert!(
-                err < 1e-5,
+                err < TOLERANCE,
                 "{name}, {kernel:?}: BPTT disagrees with finite differences ({err:.2e})"
             );
         }
+    }
+}
+
+/// ILC-SAN's architecture on a neuron kind: intra-layer connections, last-membrane decoder.
+fn ilc(kind: NeuronKind) -> SpikingConfig {
+    SpikingConfig {
+        decoder: Decoder::LastMem,
+        intra: IntraConnections::Full,
+        ..config(kind)
+    }
+}
+
+#[test]
+fn the_check_catches_a_detached_intra_layer_recurrence() {
+    for kind in [NeuronKind::Lif, NeuronKind::Clif, NeuronKind::Dn] {
+        let err = check(SpikingConfig {
+            intra_grad: ResetGrad::Detached,
+            ..ilc(kind)
+        });
+        println!("{kind:?} with the intra-layer recurrence detached: {err:.2e}");
+        // The term is one of several paths into the output population's gradient, so the error
+        // is smaller than a dropped reset's, but ten times the tolerance the exact check passes.
+        assert!(
+            err > 10.0 * TOLERANCE,
+            "{kind:?}: detaching S_t-1 -> I_t went unnoticed ({err:.2e})"
+        );
     }
 }
 

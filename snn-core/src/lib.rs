@@ -17,6 +17,7 @@ compile_error!(
     "snn-core reads little-endian model blobs in place; big-endian targets are not supported"
 );
 
+pub mod arch;
 mod crc;
 pub mod encoder;
 pub mod energy;
@@ -31,6 +32,7 @@ mod tables;
 #[cfg(feature = "std")]
 pub mod write;
 
+pub use arch::{Architecture, Decoder, Encoder};
 pub use crc::crc32;
 pub use energy::{Energy, EnergyModel};
 pub use model::{Aligned, Model, ModelError, Provenance, WeightFormat};
@@ -40,4 +42,6 @@ pub use network::{
 pub use neuron::{Dynamics, NeuronKind, NeuronParams};
 pub use scalar::{Q16, Scalar};
 #[cfg(feature = "std")]
-pub use write::{AlignedBuf, LayerSpec, ModelSpec, random_spec, random_spec_pop};
+pub use write::{
+    AlignedBuf, LayerSpec, ModelSpec, random_spec, random_spec_pop, with_architecture,
+};

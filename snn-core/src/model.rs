@@ -4,6 +4,7 @@
 //! array straight from the input bytes (e.g. from flash) and validates everything first; it never
 //! panics on any input.
 
+use crate::arch::{Architecture, Decoder};
 use crate::crc::crc32;
 use crate::neuron::{NeuronKind, NeuronParams};
 use heapless::Vec as HVec;
@@ -11,8 +12,11 @@ use serde::{Deserialize, Serialize};
 
 /// First four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"SNNM";
-/// The format version this build writes (and the newest it reads).
-pub const FORMAT_VERSION: u16 = 2;
+/// The newest format version this build reads and writes (version 3: an architecture record).
+pub const FORMAT_VERSION: u16 = 3;
+/// The version written for models that version 2 can describe ([`Architecture::POPSAN`]), so
+/// readers built before version 3 keep reading them.
+pub const POPSAN_FORMAT_VERSION: u16 = 2;
 /// The oldest format version this build reads: version 1, which has no provenance record.
 pub const OLDEST_FORMAT_VERSION: u16 = 1;
 /// Length of the fixed preamble (magic, version, reserved, header length, CRC-32).
@@ -124,7 +128,7 @@ impl Header {
     }
 
     /// Byte length of every blob, in file order (see docs/model-format.md).
-    pub(crate) fn blob_lengths(&self) -> BlobLengths {
+    pub(crate) fn blob_lengths(&self, arch: &Architecture) -> BlobLengths {
         let mut b = BlobLengths::default();
         let enc = self.encoder_neurons() * 4;
         let mut push = |n: usize| {
@@ -140,6 +144,10 @@ impl Header {
         }
         push(self.output_neurons() * 4);
         push(self.act_dim as usize * 4);
+        if arch.intra {
+            push(self.output_neurons() * self.dec_pop as usize * self.weights.bytes());
+            push(self.output_neurons() * 4);
+        }
         if self.weights.is_quantised() {
             push(enc);
             push(enc);
@@ -148,6 +156,9 @@ impl Header {
             }
             push(self.output_neurons() * 4);
             push(self.act_dim as usize * 4);
+            if arch.intra {
+                push(self.output_neurons() * 4);
+            }
         }
         b
     }
@@ -155,17 +166,26 @@ impl Header {
 
 /// State words a workspace needs for a network of this shape: the encoder's potentials and
 /// stimulations, then `kind.state_words()` per neuron of the spiking layers (hidden layers and the
-/// output population), as [`crate::network`] lays them out.
+/// output population), as [`crate::network`] lays them out; with the current encoder
+/// ([`crate::Encoder::Current`]) also the first layer's input currents, `first_width` words,
+/// which are the same at every timestep and computed once.
 ///
 /// A function of the shape alone, so deployment limits can be checked before a model exists;
 /// [`Model::state_words`] is this of a loaded model. Saturates instead of overflowing.
 pub const fn state_words(
     kind: NeuronKind,
+    encoder: crate::Encoder,
     encoder_neurons: usize,
+    first_width: usize,
     spiking_neurons: usize,
 ) -> usize {
+    let cache = match encoder {
+        crate::Encoder::Spike => 0,
+        crate::Encoder::Current => first_width,
+    };
     encoder_neurons
         .saturating_mul(2)
+        .saturating_add(cache)
         .saturating_add(kind.state_words().saturating_mul(spiking_neurons))
 }
 
@@ -212,7 +232,7 @@ impl Provenance<'_> {
     }
 }
 
-const MAX_BLOBS: usize = 4 + 2 * MAX_LAYERS + 4 + MAX_LAYERS + 2;
+const MAX_BLOBS: usize = 4 + 2 * MAX_LAYERS + 2 + 4 + MAX_LAYERS + 2 + 1;
 
 #[derive(Default)]
 pub(crate) struct BlobLengths {
@@ -324,6 +344,18 @@ pub struct Layer<'a> {
     pub bias_q: &'a [i32],
 }
 
+/// The output population's intra-layer connections (format version 3), borrowed from the file.
+#[derive(Clone, Copy, Debug)]
+pub struct Intra<'a> {
+    /// Weights per presynaptic output neuron J = g·pop + j: `w[J·pop + i]` feeds neuron g·pop + i
+    /// of the same action group g (self for i = j, lateral otherwise); scale as the layers'.
+    pub weights: Weights<'a>,
+    /// f32 biases, one per output neuron.
+    pub bias: &'a [f32],
+    /// Q15.16 biases (empty for f32 models).
+    pub bias_q: &'a [i32],
+}
+
 /// The fixed-point side parameters of a quantised model, all Q15.16.
 #[derive(Clone, Copy, Debug)]
 pub struct FixedParams<'a> {
@@ -354,6 +386,10 @@ pub struct Model<'a> {
     pub dec_b: &'a [f32],
     /// Present iff the weights are quantised.
     pub fixed: Option<FixedParams<'a>>,
+    /// Encoder, decoder and connections ([`Architecture::POPSAN`] for versions 1 and 2).
+    pub arch: Architecture,
+    /// Present iff `arch.intra`.
+    pub intra: Option<Intra<'a>>,
     /// Where the model came from; `None` for version-1 files and files written without it.
     pub provenance: Option<Provenance<'a>>,
 }
@@ -415,8 +451,14 @@ impl<'a> Model<'a> {
         }
         let (header, rest) = postcard::take_from_bytes::<Header>(&bytes[PREAMBLE_LEN..header_end])
             .map_err(|_| ModelError::HeaderDecode)?;
-        // Version 2 appends the optional provenance record to the header; postcard checks its
-        // strings are UTF-8 and borrows them from `bytes`.
+        // Version 3 follows the header with the architecture record, version 2 with the optional
+        // provenance record (version 3 after the architecture); postcard checks the strings are
+        // UTF-8 and borrows them from `bytes`.
+        let (arch, rest) = if version >= 3 {
+            postcard::take_from_bytes::<Architecture>(rest).map_err(|_| ModelError::HeaderDecode)?
+        } else {
+            (Architecture::POPSAN, rest)
+        };
         let (provenance, rest) = if version >= 2 {
             postcard::take_from_bytes::<Option<Provenance<'a>>>(rest)
                 .map_err(|_| ModelError::HeaderDecode)?
@@ -427,8 +469,9 @@ impl<'a> Model<'a> {
             return Err(ModelError::HeaderDecode);
         }
         check_sizes(&header)?;
+        check_arch(&header, &arch)?;
 
-        let lens = header.blob_lengths();
+        let lens = header.blob_lengths(&arch);
         let mut offsets: HVec<usize, MAX_BLOBS> = HVec::new();
         let mut at = align_up(header_end);
         for &len in &lens.lens {
@@ -487,6 +530,27 @@ impl<'a> Model<'a> {
         }
         let dec_w: &[f32] = cast(blob())?;
         let dec_b: &[f32] = cast(blob())?;
+        let mut intra = if arch.intra {
+            let wb = blob();
+            let weights = match header.weights {
+                WeightFormat::F32 => Weights::F32(cast(wb)?),
+                WeightFormat::I16 => Weights::I16 {
+                    w: cast(wb)?,
+                    shift: arch.intra_shift,
+                },
+                WeightFormat::I8 => Weights::I8 {
+                    w: cast(wb)?,
+                    shift: arch.intra_shift,
+                },
+            };
+            Some(Intra {
+                weights,
+                bias: cast(blob())?,
+                bias_q: &[],
+            })
+        } else {
+            None
+        };
         let fixed = if header.weights.is_quantised() {
             let enc_mu_q: &[i32] = cast(blob())?;
             let enc_inv_sigma: &[i32] = cast(blob())?;
@@ -495,6 +559,9 @@ impl<'a> Model<'a> {
             }
             let dec_w_q: &[i32] = cast(blob())?;
             let dec_b_q: &[i32] = cast(blob())?;
+            if let Some(intra) = intra.as_mut() {
+                intra.bias_q = cast(blob())?;
+            }
             Some(FixedParams {
                 enc_mu: enc_mu_q,
                 enc_inv_sigma,
@@ -512,6 +579,8 @@ impl<'a> Model<'a> {
             dec_w,
             dec_b,
             fixed,
+            arch,
+            intra,
             provenance,
         };
         model.check_values()?;
@@ -575,6 +644,12 @@ impl<'a> Model<'a> {
         }
         all_finite(self.dec_w, "decoder weights")?;
         all_finite(self.dec_b, "decoder biases")?;
+        if let Some(intra) = &self.intra {
+            if let Weights::F32(w) = intra.weights {
+                all_finite(w, "intra-layer weights")?;
+            }
+            all_finite(intra.bias, "intra-layer biases")?;
+        }
         if let Some(f) = &self.fixed
             && f.enc_inv_sigma.contains(&0)
         {
@@ -608,9 +683,20 @@ impl<'a> Model<'a> {
     pub fn state_words(&self) -> usize {
         state_words(
             self.header.neuron.kind,
+            self.arch.encoder,
             self.encoder_neurons(),
+            self.layers[0].outputs,
             self.layers.iter().map(|l| l.outputs).sum(),
         )
+    }
+
+    /// Dense multiply-accumulates the spiking actor itself does per inference: the current
+    /// encoder's first layer, once (its input is the same at every timestep); 0 otherwise.
+    pub fn actor_macs(&self) -> u64 {
+        match self.arch.encoder {
+            crate::Encoder::Spike => 0,
+            crate::Encoder::Current => (self.layers[0].inputs * self.layers[0].outputs) as u64,
+        }
     }
 
     /// Synapses of the spiking layers (the weights a dense pass reads once per timestep).
@@ -666,6 +752,33 @@ fn check_sizes(h: &Header) -> Result<(), ModelError> {
     }
     if let Some((layer, &shift)) = h.shifts.iter().enumerate().find(|&(_, &s)| s > MAX_SHIFT) {
         return Err(ModelError::ScaleOutOfRange { layer, shift });
+    }
+    Ok(())
+}
+
+/// The architecture record's checks that need the header (the values are checked with the rest).
+fn check_arch(h: &Header, a: &Architecture) -> Result<(), ModelError> {
+    if !a.mem_decay.is_finite() {
+        return Err(ModelError::NonFinite("mem_decay"));
+    }
+    if !(0.0..=1.0).contains(&a.mem_decay) {
+        return Err(ModelError::ParamOutOfRange("mem_decay"));
+    }
+    if a.decoder == Decoder::Rate && a.mem_decay != 1.0 {
+        return Err(ModelError::InconsistentSizes(
+            "mem_decay is for the membrane decoders; the rate decoder has none",
+        ));
+    }
+    if a.intra_shift > MAX_SHIFT {
+        return Err(ModelError::ScaleOutOfRange {
+            layer: h.layer_count(),
+            shift: a.intra_shift,
+        });
+    }
+    if a.intra_shift != 0 && !(a.intra && h.weights.is_quantised()) {
+        return Err(ModelError::InconsistentSizes(
+            "an intra-layer weight shift needs quantised intra-layer weights",
+        ));
     }
     Ok(())
 }

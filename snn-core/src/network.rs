@@ -1,12 +1,18 @@
-//! Inference: observation → encoder spikes → spiking layers over T timesteps → rate decoder → action.
+//! Inference: observation → encoder → spiking layers over T timesteps → decoder → action.
 //!
 //! Update order (the definition the trainer follows): at each timestep the encoder fires first,
 //! then layer 1, 2, …, the output population; a spike reaches the next layer in the same
-//! timestep. All state starts at zero on every call.
+//! timestep. All state starts at zero on every call. The architecture record
+//! ([`crate::Architecture`]) varies three things: the current encoder feeds the stimulations
+//! themselves to layer 1 (one dense product per inference, the same currents every timestep);
+//! intra-layer connections add to each output neuron's current `b + Σ_j w_j·S_j,t−1` over its
+//! action group's spikes of the previous timestep; a membrane decoder integrates
+//! `Σ_j w_kj·S_kj,t + b_k` per action after every timestep and reads the integrator at the end.
 
+use crate::arch::{Decoder, Encoder, Readout};
 use crate::encoder::{squash_f32, squash_q16, stimulation_f32, stimulation_q16};
 use crate::fixmath::tanh_q16;
-use crate::model::{Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
+use crate::model::{Intra, Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
 
 use crate::neuron::{Dynamics, NeuronKind, encoder_step};
 use crate::scalar::{Q16, Q16_FRAC, Scalar};
@@ -71,6 +77,9 @@ pub struct Counters {
     pub sops: u64,
     /// MACs a dense ANN actor of the same shape would need (paper Table 2's count).
     pub dense_macs: u64,
+    /// Dense multiply-accumulates of the spiking actor itself (the current encoder's first
+    /// layer, [`Model::actor_macs`]); 0 for spike-encoded models.
+    pub macs: u64,
 }
 
 impl Counters {
@@ -107,6 +116,33 @@ pub trait Numeric {
     const ACC_ZERO: Self::Acc;
     /// Works out the per-layer constants of `layer`.
     fn plan(layer: &Layer<'_>) -> Self::Plan;
+    /// Works out the constants of the intra-layer connections.
+    fn plan_intra(intra: &Intra<'_>) -> Self::Plan;
+    /// Dense input currents `b_k + Σ_j x_j·w_jk` of a layer driven by analog inputs `x` (the
+    /// current encoder's first layer), summed over j in ascending order; `acc` is scratch.
+    fn analog_currents(
+        layer: &Layer<'_>,
+        plan: &Self::Plan,
+        x: &[Self::S],
+        acc: &mut [Self::Acc],
+        out: &mut [Self::S],
+    );
+    /// Intra-layer current of output neuron `k`: `b_k + Σ_j w_jk` over the neurons j of its
+    /// action group (`pop` neurons) flagged in `prev`, in ascending j.
+    fn intra_current(
+        intra: &Intra<'_>,
+        plan: &Self::Plan,
+        pop: usize,
+        prev: &[u8],
+        k: usize,
+    ) -> Self::S;
+    /// Membrane decoder drive of every action, `z_k = Σ_j w_kj + b_k` over the output neurons
+    /// listed in `fired` (ascending).
+    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [Self::S]);
+    /// `sum / t` (the mean-membrane readout).
+    fn mean(sum: Self::S, t: u8) -> Self::S;
+    /// The squashing of the decoder output.
+    fn tanh(x: Self::S) -> Self::S;
     /// Sets `acc[k]` to the sum of row entries `k` of the presynaptic neurons listed in `spikes`.
     fn sum_rows(layer: &Layer<'_>, plan: &Self::Plan, spikes: &[u16], acc: &mut [Self::Acc]);
     /// Adds `flag[j] · row_j` for every presynaptic neuron, spiking or not.
@@ -219,6 +255,14 @@ fn div_round_half_away(sum: i64, t: u32) -> i64 {
     }
 }
 
+/// The real value of one stored weight unit: 1 for f32 weights, 2^−shift for quantised ones.
+fn weight_scale(w: &Weights<'_>) -> f32 {
+    match *w {
+        Weights::F32(_) => 1.0,
+        Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => pow2_neg(shift),
+    }
+}
+
 /// 2^−shift exactly, for shift ≤ MAX_SHIFT.
 #[inline(always)]
 fn pow2_neg(shift: u8) -> f32 {
@@ -260,10 +304,75 @@ impl Numeric for F32Path {
     const ACC_ZERO: f32 = 0.0;
 
     fn plan(layer: &Layer<'_>) -> f32 {
-        match layer.weights {
-            Weights::F32(_) => 1.0,
-            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => pow2_neg(shift),
+        weight_scale(&layer.weights)
+    }
+
+    fn plan_intra(intra: &Intra<'_>) -> f32 {
+        weight_scale(&intra.weights)
+    }
+
+    fn analog_currents(layer: &Layer<'_>, plan: &f32, x: &[f32], acc: &mut [f32], out: &mut [f32]) {
+        let n = layer.outputs;
+        let acc = &mut acc[..n];
+        acc.fill(0.0);
+        // Row by row: for every k the sum still runs over j in ascending order.
+        for (j, &xj) in x.iter().enumerate() {
+            match layer.weights {
+                Weights::F32(w) => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += xj * w),
+                Weights::I16 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += xj * w as f32),
+                Weights::I8 { w, .. } => acc
+                    .iter_mut()
+                    .zip(row(w, j, n))
+                    .for_each(|(a, &w)| *a += xj * w as f32),
+            }
         }
+        out[..n]
+            .iter_mut()
+            .zip(Self::currents(layer, plan, acc))
+            .for_each(|(o, i)| *o = i);
+    }
+
+    fn intra_current(intra: &Intra<'_>, plan: &f32, pop: usize, prev: &[u8], k: usize) -> f32 {
+        let (g, i) = (k / pop, k % pop);
+        let mut a = 0.0f32;
+        for j in g * pop..(g + 1) * pop {
+            if prev[j] != 0 {
+                a += match intra.weights {
+                    Weights::F32(w) => w[j * pop + i],
+                    Weights::I16 { w, .. } => w[j * pop + i] as f32,
+                    Weights::I8 { w, .. } => w[j * pop + i] as f32,
+                };
+            }
+        }
+        match intra.weights {
+            Weights::F32(_) => intra.bias[k] + a,
+            _ => intra.bias[k] + a * *plan,
+        }
+    }
+
+    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [f32]) {
+        let pop = model.header.dec_pop as usize;
+        z.fill(0.0);
+        for &j in fired {
+            z[j as usize / pop] += model.dec_w[j as usize];
+        }
+        z.iter_mut()
+            .zip(model.dec_b)
+            .for_each(|(z, &b)| *z += b);
+    }
+
+    fn mean(sum: f32, t: u8) -> f32 {
+        sum / t as f32
+    }
+
+    fn tanh(x: f32) -> f32 {
+        libm::tanhf(x)
     }
 
     fn sum_rows(layer: &Layer<'_>, _: &f32, spikes: &[u16], acc: &mut [f32]) {
@@ -371,6 +480,99 @@ impl Numeric for FixedPath {
             #[cfg(feature = "dsp")]
             narrow: crate::packed::fits_i16(&layer.weights, layer.outputs),
         }
+    }
+
+    fn plan_intra(intra: &Intra<'_>) -> FixedPlan {
+        let shift = match intra.weights {
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => shift as i32,
+            Weights::F32(_) => Q16_FRAC as i32,
+        };
+        FixedPlan {
+            rescale: Rescale::new(shift - Q16_FRAC as i32),
+            #[cfg(feature = "dsp")]
+            narrow: false,
+        }
+    }
+
+    /// Q15.16 stimulations times i16/i8 weights need up to 32 bits per product, so the sums are
+    /// kept in i64 (one SMLAL per synapse on Cortex-M4): exact for every width the format allows.
+    fn analog_currents(
+        layer: &Layer<'_>,
+        _: &FixedPlan,
+        x: &[Q16],
+        _: &mut [i32],
+        out: &mut [Q16],
+    ) {
+        let n = layer.outputs;
+        let shift = match layer.weights {
+            Weights::I16 { shift, .. } | Weights::I8 { shift, .. } => shift as u32,
+            Weights::F32(_) => return,
+        };
+        for (k, o) in out[..n].iter_mut().enumerate() {
+            let mut acc = 0i64;
+            match layer.weights {
+                Weights::I16 { w, .. } => {
+                    for (j, xj) in x.iter().enumerate() {
+                        acc += xj.to_bits() as i64 * w[j * n + k] as i64;
+                    }
+                }
+                Weights::I8 { w, .. } => {
+                    for (j, xj) in x.iter().enumerate() {
+                        acc += xj.to_bits() as i64 * w[j * n + k] as i64;
+                    }
+                }
+                Weights::F32(_) => {}
+            }
+            // acc is in units of 2^−(16 + shift): round half up to Q15.16 like `Rescale`.
+            let q = if shift == 0 {
+                acc
+            } else {
+                (acc + (1i64 << (shift - 1))) >> shift
+            };
+            let q = q.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            *o = Q16::from_bits(layer.bias_q[k]).add(Q16::from_bits(q));
+        }
+    }
+
+    fn intra_current(
+        intra: &Intra<'_>,
+        plan: &FixedPlan,
+        pop: usize,
+        prev: &[u8],
+        k: usize,
+    ) -> Q16 {
+        let (g, i) = (k / pop, k % pop);
+        let mut a = 0i32;
+        for j in g * pop..(g + 1) * pop {
+            if prev[j] != 0 {
+                a += match intra.weights {
+                    Weights::I16 { w, .. } => w[j * pop + i] as i32,
+                    Weights::I8 { w, .. } => w[j * pop + i] as i32,
+                    Weights::F32(_) => 0,
+                };
+            }
+        }
+        Q16::from_bits(intra.bias_q[k]).add(Q16::from_bits(plan.rescale.apply(a)))
+    }
+
+    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [Q16]) {
+        let f = model.fixed.as_ref().expect("checked by check_model");
+        let pop = model.header.dec_pop as usize;
+        let mut acc = [0i64; MAX_ACT];
+        for &j in fired {
+            acc[j as usize / pop] += f.dec_w[j as usize] as i64;
+        }
+        for ((z, a), &b) in z.iter_mut().zip(acc).zip(f.dec_b) {
+            *z = Q16::from_bits((a + b as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32);
+        }
+    }
+
+    fn mean(sum: Q16, t: u8) -> Q16 {
+        Q16::from_bits(div_round_half_away(sum.to_bits() as i64, t as u32) as i32)
+    }
+
+    fn tanh(x: Q16) -> Q16 {
+        tanh_q16(x)
     }
 
     #[cfg_attr(not(feature = "dsp"), allow(unused_variables))]
@@ -482,6 +684,10 @@ pub struct Workspace<N: Numeric, const STATE: usize, const WIDTH: usize> {
     spikes: [[u16; WIDTH]; 2],
     flags: [u8; WIDTH],
     counts: [u8; WIDTH],
+    /// Output spikes of the previous timestep, as flags (intra-layer connections).
+    prev: [u8; WIDTH],
+    /// The membrane decoder's integrators.
+    readout: [Readout<N::S>; MAX_ACT],
 }
 
 impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WIDTH> {
@@ -493,6 +699,8 @@ impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WID
             spikes: [[0; WIDTH]; 2],
             flags: [0; WIDTH],
             counts: [0; WIDTH],
+            prev: [0; WIDTH],
+            readout: [Readout::new(); MAX_ACT],
         }
     }
 
@@ -517,6 +725,8 @@ pub struct Actor<'m, 'b, N: Numeric> {
     bounds: Bounds<N::S>,
     kernel: Propagation,
     plans: [N::Plan; MAX_LAYERS],
+    intra_plan: N::Plan,
+    mem_decay: N::S,
 }
 
 /// The f32 reference actor.
@@ -549,6 +759,11 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
             bounds,
             kernel: Propagation::Event,
             plans,
+            intra_plan: model
+                .intra
+                .as_ref()
+                .map_or_else(N::Plan::default, |i| N::plan_intra(i)),
+            mem_decay: N::constant(model.arch.mem_decay),
         })
     }
 
@@ -595,10 +810,12 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
 
         let n_enc = m.encoder_neurons();
         let n_layers = m.layers.len();
+        let current_encoder = m.arch.encoder == Encoder::Current;
         *counters = Counters {
             populations: n_layers + 1,
             timesteps: h.timesteps as u32,
             dense_macs: m.dense_ann_macs(),
+            macs: m.actor_macs(),
             ..Counters::default()
         };
         counters.neurons[0] = n_enc as u32;
@@ -612,75 +829,137 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
             spikes,
             flags,
             counts,
+            prev,
+            readout,
         } = ws;
         state[..m.state_words()].fill(N::S::ZERO);
         let n_out = h.output_neurons();
+        let pop = h.dec_pop as usize;
+        let act = h.act_dim as usize;
         counts[..n_out].fill(0);
+        let prev = &mut prev[..n_out];
+        prev.fill(0);
+        let readout = &mut readout[..act];
+        readout.fill(Readout::new());
         let (enc_v, rest) = state.split_at_mut(n_enc);
-        let (enc_a, neuron_state) = rest.split_at_mut(n_enc);
+        let (enc_a, rest) = rest.split_at_mut(n_enc);
+        let first_cache = if current_encoder {
+            m.layers[0].outputs
+        } else {
+            0
+        };
+        let (first, neuron_state) = rest.split_at_mut(first_cache);
         N::stimulate(m, obs, enc_a);
+        if current_encoder {
+            N::analog_currents(&m.layers[0], &self.plans[0], enc_a, acc, first);
+        }
         let words = h.neuron.kind.state_words();
 
         let [cur, nxt] = spikes;
         let (mut cur, mut nxt) = (&mut cur[..], &mut nxt[..]);
-        for _ in 0..h.timesteps {
+        let mut n_prev = 0usize;
+        for t in 0..h.timesteps {
             let mut n_in = 0usize;
-            for j in 0..n_enc {
-                if encoder_step(&mut enc_v[j], enc_a[j], self.enc_threshold) {
-                    cur[n_in] = j as u16;
-                    n_in += 1;
+            if !current_encoder {
+                for j in 0..n_enc {
+                    if encoder_step(&mut enc_v[j], enc_a[j], self.enc_threshold) {
+                        cur[n_in] = j as u16;
+                        n_in += 1;
+                    }
                 }
             }
             counters.spikes[0] += n_in as u32;
             let mut base = 0usize;
             for (l, layer) in m.layers.iter().enumerate() {
                 let n = layer.outputs;
-                counters.sops += (n_in * n) as u64;
-                let acc = &mut acc[..n];
-                let plan = &self.plans[l];
-                match self.kernel {
-                    Propagation::Event => N::sum_rows(layer, plan, &cur[..n_in], acc),
-                    Propagation::Dense => {
-                        acc.fill(N::ACC_ZERO);
-                        let flags = &mut flags[..layer.inputs];
-                        flags.fill(0);
-                        for &j in &cur[..n_in] {
-                            flags[j as usize] = 1;
-                        }
-                        N::add_dense(layer, flags, acc);
-                    }
-                }
                 let st = &mut neuron_state[base..base + words * n];
                 base += words * n;
-                let n_fired = self.update_layer(layer, plan, acc, st, nxt);
+                let last = l + 1 == n_layers;
+                let n_fired = if l == 0 && current_encoder {
+                    self.update_layer(n, first.iter().copied(), st, nxt)
+                } else {
+                    counters.sops += (n_in * n) as u64;
+                    let acc = &mut acc[..n];
+                    let plan = &self.plans[l];
+                    match self.kernel {
+                        Propagation::Event => N::sum_rows(layer, plan, &cur[..n_in], acc),
+                        Propagation::Dense => {
+                            acc.fill(N::ACC_ZERO);
+                            let flags = &mut flags[..layer.inputs];
+                            flags.fill(0);
+                            for &j in &cur[..n_in] {
+                                flags[j as usize] = 1;
+                            }
+                            N::add_dense(layer, flags, acc);
+                        }
+                    }
+                    let input = N::currents(layer, plan, acc);
+                    match (&m.intra, last) {
+                        (Some(intra), true) => {
+                            counters.sops += (n_prev * pop) as u64;
+                            let (ip, prev) = (&self.intra_plan, &*prev);
+                            let input = input
+                                .enumerate()
+                                .map(|(k, i)| i.add(N::intra_current(intra, ip, pop, prev, k)));
+                            self.update_layer(n, input, st, nxt)
+                        }
+                        _ => self.update_layer(n, input, st, nxt),
+                    }
+                };
                 counters.spikes[l + 1] += n_fired as u32;
-                if l + 1 == n_layers {
-                    for &k in &nxt[..n_fired] {
+                if last {
+                    let fired = &nxt[..n_fired];
+                    for &k in fired {
                         counts[k as usize] += 1;
                     }
                     counters.sops += n_fired as u64;
+                    if m.intra.is_some() {
+                        prev.fill(0);
+                        for &k in fired {
+                            prev[k as usize] = 1;
+                        }
+                        n_prev = n_fired;
+                    }
+                    if m.arch.decoder.is_membrane() {
+                        let mut z = [N::S::ZERO; MAX_ACT];
+                        N::drive(m, fired, &mut z[..act]);
+                        for (r, &z) in readout.iter_mut().zip(&z[..act]) {
+                            r.step(self.mem_decay, z, t == 0);
+                        }
+                    }
                 }
                 core::mem::swap(&mut cur, &mut nxt);
                 n_in = n_fired;
             }
         }
-        N::decode(m, &counts[..n_out], &self.bounds, action);
+        let read = |r: &Readout<N::S>| match m.arch.decoder {
+            Decoder::Rate | Decoder::LastMem => r.m,
+            Decoder::MeanMem => N::mean(r.sum, h.timesteps),
+            Decoder::MaxMem => r.extreme(),
+        };
+        match m.arch.decoder {
+            Decoder::Rate => N::decode(m, &counts[..n_out], &self.bounds, action),
+            _ => {
+                for (k, (a, r)) in action.iter_mut().zip(readout.iter()).enumerate() {
+                    let (c, half) = (self.bounds.centre[k], self.bounds.half[k]);
+                    *a = c.add(half.mul(N::tanh(read(r))));
+                }
+            }
+        }
         Ok(())
     }
 
-    /// Steps every neuron of one layer; writes the indices that fired to `fired`.
+    /// Steps the `n` neurons of one layer with the given input currents; writes the indices that
+    /// fired to `fired`.
     #[inline(always)]
     fn update_layer(
         &self,
-        layer: &Layer<'_>,
-        plan: &N::Plan,
-        acc: &[N::Acc],
+        n: usize,
+        input: impl Iterator<Item = N::S>,
         st: &mut [N::S],
         fired: &mut [u16],
     ) -> usize {
-        let n = layer.outputs;
         let d = &self.dynamics;
-        let input = N::currents(layer, plan, &acc[..n]);
         let fired = &mut fired[..n];
         let mut count = 0usize;
         // Branch-free: every index is written, and only kept when the neuron fired.

@@ -1,9 +1,10 @@
 //! Writing model files (feature `std`): the one writer the trainer, tests and tools share.
 
+use crate::arch::Architecture;
 use crate::crc::crc32;
 use crate::model::{
-    BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError, PREAMBLE_LEN,
-    Provenance, WeightFormat, Weights, align_up,
+    BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError, POPSAN_FORMAT_VERSION,
+    PREAMBLE_LEN, Provenance, WeightFormat, Weights, align_up,
 };
 use crate::neuron::NeuronParams;
 use crate::scalar::{Q16_FRAC, f32_to_fixed_bits};
@@ -49,6 +50,12 @@ pub struct ModelSpec {
     pub action_low: Vec<f32>,
     /// Upper action bounds.
     pub action_high: Vec<f32>,
+    /// Encoder, decoder and connections; `intra_shift` is chosen by the writer.
+    pub arch: Architecture,
+    /// The output population's intra-layer weights (`act_dim·dec_pop × dec_pop`, row J holding
+    /// output neuron J's weights to the `dec_pop` neurons of its group) and biases; present iff
+    /// `arch.intra`.
+    pub intra: Option<LayerSpec>,
 }
 
 /// Largest shift s with `max_abs · 2^s ≤ qmax`, clamped to 0..=MAX_SHIFT.
@@ -94,8 +101,9 @@ impl ModelSpec {
             .collect()
     }
 
-    /// Serialises the model with the given weight storage as a version-2 file without a
-    /// provenance record ([`Model::provenance`] reads `None`); the result is checked by the loader.
+    /// Serialises the model with the given weight storage, without a provenance record
+    /// ([`Model::provenance`] reads `None`); the result is checked by the loader. The file is
+    /// version 2 if that version can describe the model ([`Architecture::POPSAN`]), else 3.
     pub fn to_bytes(&self, format: WeightFormat) -> Result<Vec<u8>, ModelError> {
         self.write(format, None)
     }
@@ -131,15 +139,32 @@ impl ModelSpec {
             WeightFormat::I16 => i16::MAX as f32,
             WeightFormat::I8 => i8::MAX as f32,
         };
+        let max_abs = |w: &[f32]| w.iter().fold(0.0f32, |m, w| m.max(w.abs()));
         let mut shifts = heapless::Vec::new();
         if format.is_quantised() {
             for l in &self.layers {
-                let max_abs = l.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
                 shifts
-                    .push(shift_for(max_abs, qmax))
+                    .push(shift_for(max_abs(&l.weights), qmax))
                     .map_err(|_| Bad("too many layers"))?;
             }
         }
+        if self.arch.intra != self.intra.is_some() {
+            return Err(Bad(
+                "intra-layer weights are given iff the architecture has intra-layer connections",
+            ));
+        }
+        let arch = Architecture {
+            intra_shift: match &self.intra {
+                Some(intra) if format.is_quantised() => shift_for(max_abs(&intra.weights), qmax),
+                _ => 0,
+            },
+            ..self.arch
+        };
+        let version = if arch.is_popsan() {
+            POPSAN_FORMAT_VERSION
+        } else {
+            FORMAT_VERSION
+        };
         let header = Header {
             neuron: self.neuron,
             timesteps: self.timesteps,
@@ -158,15 +183,19 @@ impl ModelSpec {
         };
         self.check_spec(&header)?;
 
-        // The header region of version 2: the header, then the optional provenance record.
+        // The header region: the header, (version 3) the architecture, the optional provenance.
         let header_bytes = postcard::to_stdvec(&header)
+            .and_then(|h| match version {
+                POPSAN_FORMAT_VERSION => Ok(h),
+                _ => postcard::to_extend(&arch, h),
+            })
             .and_then(|h| postcard::to_extend(&provenance, h))
             .map_err(|_| ModelError::HeaderDecode)?;
         let mut out = Vec::with_capacity(
             PREAMBLE_LEN + header_bytes.len() + 4 * self.parameter_count() + 64 * BLOB_ALIGN,
         );
         out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&version.to_le_bytes());
         out.extend_from_slice(&0u16.to_le_bytes());
         out.extend_from_slice(&(header_bytes.len() as u32).to_le_bytes());
         out.extend_from_slice(&0u32.to_le_bytes());
@@ -190,6 +219,16 @@ impl ModelSpec {
         }
         blob(&mut out, &|o| push_f32(o, &self.dec_w));
         blob(&mut out, &|o| push_f32(o, &self.dec_b));
+        if let Some(intra) = &self.intra {
+            blob(&mut out, &|o| match format {
+                WeightFormat::F32 => push_f32(o, &intra.weights),
+                WeightFormat::I16 => quantise(&intra.weights, arch.intra_shift, qmax)
+                    .for_each(|q| o.extend_from_slice(&(q as i16).to_le_bytes())),
+                WeightFormat::I8 => quantise(&intra.weights, arch.intra_shift, qmax)
+                    .for_each(|q| o.extend_from_slice(&(q as i8).to_le_bytes())),
+            });
+            blob(&mut out, &|o| push_f32(o, &intra.bias));
+        }
         if format.is_quantised() {
             blob(&mut out, &|o| push_q16(o, self.enc_mu.iter().copied()));
             blob(&mut out, &|o| {
@@ -200,6 +239,9 @@ impl ModelSpec {
             }
             blob(&mut out, &|o| push_q16(o, self.dec_w.iter().copied()));
             blob(&mut out, &|o| push_q16(o, self.dec_b.iter().copied()));
+            if let Some(intra) = &self.intra {
+                blob(&mut out, &|o| push_q16(o, intra.bias.iter().copied()));
+            }
         }
         let crc = crc32(&out[PREAMBLE_LEN..]);
         out[12..16].copy_from_slice(&crc.to_le_bytes());
@@ -227,6 +269,17 @@ impl ModelSpec {
                 return Err(ModelError::NonFinite("layer weights"));
             }
         }
+        if let Some(intra) = &self.intra {
+            let n = h.output_neurons();
+            if intra.bias.len() != n || intra.weights.len() != n * h.dec_pop as usize {
+                return Err(Bad(
+                    "intra-layer weights or biases do not match act_dim × dec_pop × dec_pop",
+                ));
+            }
+            if intra.weights.iter().any(|w| !w.is_finite()) {
+                return Err(ModelError::NonFinite("intra-layer weights"));
+            }
+        }
         Ok(())
     }
 
@@ -238,26 +291,31 @@ impl ModelSpec {
             + 2 * self.enc_mu.len()
             + self.dec_w.len()
             + self.dec_b.len()
+            + self
+                .intra
+                .as_ref()
+                .map_or(0, |l| l.weights.len() + l.bias.len())
     }
 
     /// The f32 parameters of a loaded model (quantised weights dequantised exactly).
     pub fn from_model(m: &Model<'_>) -> ModelSpec {
         let h = &m.header;
+        let dequantise = |weights: &Weights<'_>| match *weights {
+            Weights::F32(w) => w.to_vec(),
+            Weights::I16 { w, shift } => w
+                .iter()
+                .map(|&q| q as f32 / libm::exp2f(shift as f32))
+                .collect(),
+            Weights::I8 { w, shift } => w
+                .iter()
+                .map(|&q| q as f32 / libm::exp2f(shift as f32))
+                .collect(),
+        };
         let layers = m
             .layers
             .iter()
             .map(|l| LayerSpec {
-                weights: match l.weights {
-                    Weights::F32(w) => w.to_vec(),
-                    Weights::I16 { w, shift } => w
-                        .iter()
-                        .map(|&q| q as f32 / libm::exp2f(shift as f32))
-                        .collect(),
-                    Weights::I8 { w, shift } => w
-                        .iter()
-                        .map(|&q| q as f32 / libm::exp2f(shift as f32))
-                        .collect(),
-                },
+                weights: dequantise(&l.weights),
                 bias: l.bias.to_vec(),
             })
             .collect();
@@ -276,6 +334,14 @@ impl ModelSpec {
             dec_b: m.dec_b.to_vec(),
             action_low: h.action_low.to_vec(),
             action_high: h.action_high.to_vec(),
+            arch: Architecture {
+                intra_shift: 0,
+                ..m.arch
+            },
+            intra: m.intra.as_ref().map(|i| LayerSpec {
+                weights: dequantise(&i.weights),
+                bias: i.bias.to_vec(),
+            }),
         }
     }
 }
@@ -387,5 +453,24 @@ pub fn random_spec_pop(
             .collect(),
         action_low: std::vec![-1.0; act],
         action_high: std::vec![1.0; act],
+        arch: Architecture::POPSAN,
+        intra: None,
     }
+}
+
+/// `spec` with architecture `arch`: random intra-layer weights (PyTorch-default draws for a
+/// fan-in of `dec_pop`, fixed by `seed`) when it has intra-layer connections, none otherwise.
+pub fn with_architecture(mut spec: ModelSpec, arch: Architecture, seed: u64) -> ModelSpec {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let n = spec.act_dim * spec.dec_pop;
+    let bound = 1.0 / libm::sqrtf(spec.dec_pop.max(1) as f32);
+    spec.intra = arch.intra.then(|| LayerSpec {
+        weights: (0..n * spec.dec_pop)
+            .map(|_| rng.random_range(-bound..bound))
+            .collect(),
+        bias: (0..n).map(|_| rng.random_range(-bound..bound)).collect(),
+    });
+    spec.arch = arch;
+    spec
 }

@@ -5,9 +5,10 @@ mod common;
 use common::{random_obs, random_spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use snn_core::neuron::DnThetaUSign;
 use snn_core::{
-    AlignedBuf, Counters, F32Actor, F32Path, FixedActor, FixedPath, NeuronKind, Propagation, Q16,
-    WeightFormat, Workspace,
+    AlignedBuf, Architecture, Counters, Decoder, Encoder, F32Actor, F32Path, FixedActor, FixedPath,
+    NeuronKind, Propagation, Q16, WeightFormat, Workspace, with_architecture,
 };
 
 const STATE: usize = 4096;
@@ -129,6 +130,103 @@ fn fixed_point_tracks_f32_on_hopper_and_ant_shapes() {
                 assert!(
                     total.mean_err < mean,
                     "{name} {kind:?} {format:?} mean err {}",
+                    total.mean_err
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn fixed_point_tracks_f32_on_the_baselines_architectures() {
+    let popsan = Architecture::POPSAN;
+    let mdc = Architecture {
+        encoder: Encoder::Current,
+        ..popsan
+    };
+    let ilc = Architecture {
+        decoder: Decoder::LastMem,
+        intra: true,
+        ..popsan
+    };
+    let max_mem = Architecture {
+        decoder: Decoder::MaxMem,
+        encoder: Encoder::Current,
+        intra: true,
+        ..popsan
+    };
+    let mean_mem = Architecture {
+        decoder: Decoder::MeanMem,
+        mem_decay: 0.75,
+        ..popsan
+    };
+    let cases = [
+        ("MDC-SAN", NeuronKind::Dn, mdc),
+        ("ILC-SAN", NeuronKind::Clif, ilc),
+        ("LIF current+intra+max-mem", NeuronKind::Lif, max_mem),
+        ("LIF mean-mem", NeuronKind::Lif, mean_mem),
+    ];
+    for (shape, obs, act) in [("Hopper", 11, 3), ("Ant", 27, 8)] {
+        for (name, kind, arch) in cases {
+            let gain = if kind == NeuronKind::Dn { 1.0 } else { 2.0 };
+            let mut spec = random_spec(11, kind, obs, act, &[256, 256], gain);
+            if kind == NeuronKind::Dn {
+                spec.neuron.dn_theta_u_sign = DnThetaUSign::Minus;
+            }
+            // A membrane integrator sums T timesteps' drive where the rate decoder averages:
+            // scale its weights so actions stay inside tanh's slope, where errors show.
+            let t = spec.timesteps as f32;
+            if arch.decoder.is_membrane() {
+                spec.dec_w.iter_mut().for_each(|w| *w /= t);
+                spec.dec_b.iter_mut().for_each(|b| *b /= t);
+            }
+            let spec = with_architecture(spec, arch, 12);
+            let f32_file = spec.to_bytes(WeightFormat::F32).unwrap();
+            for format in [WeightFormat::I16, WeightFormat::I8] {
+                let q_file = spec.to_bytes(format).unwrap();
+                let arith = compare(&q_file, &q_file, 100, 5);
+                let total = compare(&f32_file, &q_file, 100, 5);
+                println!(
+                    "{shape:6} {name} {format:?}: firing {:.3}; arithmetic only: counts {:.4}, err mean {:.4} max {:.3}; \
+                     with weight rounding: counts {:.4}, err mean {:.4} max {:.3}",
+                    arith.layer_rate,
+                    arith.count_agreement,
+                    arith.mean_err,
+                    arith.max_err,
+                    total.count_agreement,
+                    total.mean_err,
+                    total.max_err
+                );
+                assert!(
+                    arith.layer_rate > 0.05 && arith.layer_rate < 0.6,
+                    "{name}: degenerate firing {}",
+                    arith.layer_rate
+                );
+                // The bounds of the PopSAN architecture above; a flipped output spike moves a
+                // membrane integrator by w instead of w/T, so its action bound is T times larger.
+                let scale = if arch.decoder.is_membrane() {
+                    t as f64
+                } else {
+                    1.0
+                };
+                assert!(
+                    arith.count_agreement > 0.985 && arith.mean_err < 0.01 * scale,
+                    "{shape} {name} {format:?} arithmetic: counts {} mean err {}",
+                    arith.count_agreement,
+                    arith.mean_err
+                );
+                // The current encoder's dense first layer adds the rounding of every input's
+                // weights, not only the spiking ones': with i8 weights more counts move (measured
+                // 0.77-0.88 against 0.85-0.89 for spike encoders).
+                let (counts, mean) = match (format, arch.encoder) {
+                    (WeightFormat::I16, _) => (0.985, 0.01),
+                    (_, Encoder::Spike) => (0.80, 0.12),
+                    (_, Encoder::Current) => (0.70, 0.12),
+                };
+                assert!(
+                    total.count_agreement > counts && total.mean_err < mean * scale,
+                    "{shape} {name} {format:?}: counts {} mean err {}",
+                    total.count_agreement,
                     total.mean_err
                 );
             }

@@ -4,8 +4,14 @@ mod common;
 
 use common::random_spec;
 use proptest::prelude::*;
-use snn_core::model::{FORMAT_VERSION, MAX_PROVENANCE_STR, OLDEST_FORMAT_VERSION, PREAMBLE_LEN};
-use snn_core::{AlignedBuf, ModelError, ModelSpec, NeuronKind, Provenance, WeightFormat, crc32};
+use snn_core::model::{
+    FORMAT_VERSION, MAX_PROVENANCE_STR, MAX_SHIFT, OLDEST_FORMAT_VERSION, POPSAN_FORMAT_VERSION,
+    PREAMBLE_LEN,
+};
+use snn_core::{
+    AlignedBuf, Architecture, Decoder, Encoder, ModelError, ModelSpec, NeuronKind, Provenance,
+    WeightFormat, crc32, with_architecture,
+};
 use std::path::PathBuf;
 
 fn small(kind: NeuronKind) -> ModelSpec {
@@ -117,7 +123,7 @@ fn provenance_round_trips_and_is_optional() {
         let plain = spec.to_bytes(format).unwrap();
         let with = spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap();
         for b in [&plain, &with] {
-            assert_eq!(u16::from_le_bytes([b[4], b[5]]), FORMAT_VERSION);
+            assert_eq!(u16::from_le_bytes([b[4], b[5]]), POPSAN_FORMAT_VERSION);
         }
         let (plain, with) = (AlignedBuf::new(&plain), AlignedBuf::new(&with));
         let (plain, with) = (plain.model().unwrap(), with.model().unwrap());
@@ -355,8 +361,172 @@ fn semantic_errors_are_distinct() {
     );
 }
 
+/// The baselines' architectures: MDC-SAN's current encoder, ILC-SAN's intra-layer connections
+/// with the last-membrane decoder, and the other membrane readouts.
+fn architectures() -> [Architecture; 4] {
+    let a = Architecture::POPSAN;
+    [
+        Architecture {
+            encoder: Encoder::Current,
+            ..a
+        },
+        Architecture {
+            decoder: Decoder::LastMem,
+            intra: true,
+            ..a
+        },
+        Architecture {
+            decoder: Decoder::MeanMem,
+            mem_decay: 0.5,
+            ..a
+        },
+        Architecture {
+            encoder: Encoder::Current,
+            decoder: Decoder::MaxMem,
+            intra: true,
+            ..a
+        },
+    ]
+}
+
+fn small_with(arch: Architecture) -> ModelSpec {
+    with_architecture(small(NeuronKind::Clif), arch, 3)
+}
+
+#[test]
+fn version_3_records_the_architecture_and_round_trips() {
+    for arch in architectures() {
+        let spec = small_with(arch);
+        for format in [WeightFormat::F32, WeightFormat::I16, WeightFormat::I8] {
+            for bytes in [
+                spec.to_bytes(format).unwrap(),
+                spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap(),
+            ] {
+                assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), FORMAT_VERSION);
+                assert_every_truncation_is_truncated(&bytes, &format!("{arch:?} {format:?}"));
+                let buf = AlignedBuf::new(&bytes);
+                let m = buf.model().unwrap();
+                assert_eq!(
+                    Architecture {
+                        intra_shift: 0,
+                        ..m.arch
+                    },
+                    arch
+                );
+                assert_eq!(m.intra.is_some(), arch.intra);
+                assert_eq!(
+                    m.intra.is_some_and(|i| !i.bias_q.is_empty()),
+                    arch.intra && format != WeightFormat::F32
+                );
+                let back = ModelSpec::from_model(&m);
+                if format == WeightFormat::F32 {
+                    assert_eq!(back, spec);
+                } else if let (Some(a), Some(b)) = (&back.intra, &spec.intra) {
+                    // Dequantised weights lie within half a quantisation step of the originals.
+                    let step = libm::exp2f(-(m.arch.intra_shift as f32));
+                    for (x, y) in a.weights.iter().zip(&b.weights) {
+                        assert!((x - y).abs() <= 0.5 * step + 1e-9, "{x} vs {y}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn architecture_errors_are_distinct() {
+    let spec = small_with(architectures()[1]);
+    let mut bad = spec.clone();
+    bad.intra = None;
+    assert!(matches!(
+        bad.to_bytes(WeightFormat::I16),
+        Err(ModelError::InconsistentSizes(_))
+    ));
+    let mut bad = spec.clone();
+    bad.intra.as_mut().unwrap().weights.pop();
+    assert!(matches!(
+        bad.to_bytes(WeightFormat::I16),
+        Err(ModelError::InconsistentSizes(_))
+    ));
+    let mut bad = spec.clone();
+    bad.intra.as_mut().unwrap().weights[4] = f32::NAN;
+    assert_eq!(
+        bad.to_bytes(WeightFormat::I16),
+        Err(ModelError::NonFinite("intra-layer weights"))
+    );
+    let mut bad = spec.clone();
+    bad.intra.as_mut().unwrap().bias[0] = f32::INFINITY;
+    assert_eq!(
+        bad.to_bytes(WeightFormat::F32),
+        Err(ModelError::NonFinite("intra-layer biases"))
+    );
+    for (decay, err) in [
+        (f32::NAN, ModelError::NonFinite("mem_decay")),
+        (1.5, ModelError::ParamOutOfRange("mem_decay")),
+        (-0.1, ModelError::ParamOutOfRange("mem_decay")),
+    ] {
+        let mut bad = spec.clone();
+        bad.arch.mem_decay = decay;
+        assert_eq!(bad.to_bytes(WeightFormat::I16), Err(err));
+    }
+    let mut bad = small_with(architectures()[0]);
+    bad.arch.mem_decay = 0.5;
+    assert!(matches!(
+        bad.to_bytes(WeightFormat::I16),
+        Err(ModelError::InconsistentSizes(_))
+    ));
+
+    // A foreign writer's intra-layer scale: the architecture record is the header's last bytes
+    // before the provenance option (encoder, decoder, mem_decay, intra, intra_shift, then 0).
+    let mut b = spec.to_bytes(WeightFormat::I16).unwrap();
+    let end = PREAMBLE_LEN + header_len(&b);
+    assert_eq!(b[end - 1], 0, "no provenance record");
+    b[end - 2] = MAX_SHIFT + 1;
+    reseal(&mut b);
+    assert_eq!(
+        load(&b),
+        Err(ModelError::ScaleOutOfRange {
+            layer: 3,
+            shift: MAX_SHIFT + 1
+        })
+    );
+    // A version-3 file relabelled 2 reads the architecture record as the provenance option.
+    let mut b = spec.to_bytes(WeightFormat::I16).unwrap();
+    b[4..6].copy_from_slice(&2u16.to_le_bytes());
+    reseal(&mut b);
+    assert!(load(&b).is_err());
+    // A version-2 file relabelled 3 lacks the architecture record.
+    let mut b = small(NeuronKind::Lif).to_bytes(WeightFormat::I16).unwrap();
+    b[4..6].copy_from_slice(&3u16.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(load(&b), Err(ModelError::HeaderDecode));
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+    /// Any damage to a version-3 file with intra-layer weights is caught by the CRC, and with the
+    /// CRC fixed, damage to its header (the architecture record included) never panics.
+    #[test]
+    fn damaged_version_3_files_are_rejected_or_read_safely(
+        pos in 0usize..10_000,
+        flip in 1u8..=255,
+        which in 0usize..4,
+        damage in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..4),
+    ) {
+        let bytes = small_with(architectures()[which]).to_bytes(WeightFormat::I8).unwrap();
+        let mut b = bytes.clone();
+        let at = pos % b.len();
+        b[at] ^= flip;
+        prop_assert!(load(&b).is_err());
+        let mut b = bytes;
+        let header = PREAMBLE_LEN..PREAMBLE_LEN + header_len(&b);
+        for (at, byte) in damage {
+            b[header.start + at % header.len()] = byte;
+        }
+        reseal(&mut b);
+        let _ = load(&b);
+    }
 
     #[test]
     fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {

@@ -3,10 +3,12 @@
 //! The four `NAME.snn` files are version-1 fixtures: the writer no longer produces them, but
 //! every reader must still read them and give `NAME.json`; the writer's version-2 files are
 //! pinned against them byte for byte. `lif_i16_v2.snn` is lif_i16 written with a provenance
-//! record. The same files and expectations check the firmware bit for bit. Regenerate (only
-//! after an intended change of the format or the arithmetic) with
-//! `SNN_BLESS=1 cargo test -p snn-core --test golden`: that rewrites the `.json` vectors from the
-//! version-1 fixtures (which stay as they are) and `lif_i16_v2.snn` from the writer.
+//! record. The version-3 files (`mdc_i16`, `ilc_i16`, `mem_i8`) are the baselines'
+//! architectures, written by the writer and pinned with their vectors. The same files and
+//! expectations check the firmware bit for bit. Regenerate (only after an intended change of the
+//! format or the arithmetic) with `SNN_BLESS=1 cargo test -p snn-core --test golden`: that
+//! rewrites the `.json` vectors from the version-1 fixtures (which stay as they are), and
+//! `lif_i16_v2.snn` and the version-3 files and vectors from the writer.
 
 mod common;
 
@@ -14,10 +16,11 @@ use common::{random_obs, random_spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use snn_core::model::{BLOB_ALIGN, PREAMBLE_LEN};
+use snn_core::model::{BLOB_ALIGN, FORMAT_VERSION, PREAMBLE_LEN};
+use snn_core::neuron::DnThetaUSign;
 use snn_core::{
-    AlignedBuf, Counters, FixedActor, FixedPath, NeuronKind, Provenance, Q16, WeightFormat,
-    Workspace, crc32,
+    AlignedBuf, Architecture, Counters, Decoder, Encoder, FixedActor, FixedPath, NeuronKind,
+    Provenance, Q16, WeightFormat, Workspace, crc32, with_architecture,
 };
 use std::path::PathBuf;
 
@@ -37,7 +40,7 @@ fn run(bytes: &[u8], seed: u64) -> Value {
     let buf = AlignedBuf::new(bytes);
     let model = buf.model().unwrap();
     let actor = FixedActor::new(&model).unwrap();
-    let mut ws = Workspace::<FixedPath, 512, 64>::new();
+    let mut ws = Workspace::<FixedPath, 600, 64>::new();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (obs_dim, act_dim) = (model.header.obs_dim as usize, model.header.act_dim as usize);
     let mut cases = Vec::new();
@@ -49,13 +52,18 @@ fn run(bytes: &[u8], seed: u64) -> Value {
         let mut action = vec![Q16::ZERO; act_dim];
         let mut c = Counters::default();
         actor.infer(&mut ws, &obs, &mut action, &mut c).unwrap();
-        cases.push(json!({
+        let mut case = json!({
             "obs_bits": obs.iter().map(|q| q.to_bits()).collect::<Vec<_>>(),
             "action_bits": action.iter().map(|q| q.to_bits()).collect::<Vec<_>>(),
             "output_counts": ws.output_counts()[..model.header.output_neurons()].to_vec(),
             "spikes": c.spikes[..c.populations].to_vec(),
             "sops": c.sops,
-        }));
+        });
+        // Only the current encoder's models do dense MACs; the older vectors have no field.
+        if c.macs > 0 {
+            case["macs"] = json!(c.macs);
+        }
+        cases.push(case);
     }
     Value::Array(cases)
 }
@@ -210,4 +218,84 @@ fn version_2_golden_records_its_provenance() {
     let model = buf.model().unwrap();
     assert_eq!(model.provenance(), Some(PROVENANCE));
     assert_eq!(run(&stored, 42), read_json(name), "{name}_v2: outputs");
+}
+
+/// The version-3 goldens: MDC-SAN (DN with the paper's θu sign, current encoder), ILC-SAN
+/// (CLIF, intra-layer connections, last-membrane decoder) and every new part at once in i8
+/// (LIF, current encoder, intra-layer connections, max-membrane decoder with a leak).
+fn v3_cases() -> [(&'static str, snn_core::ModelSpec, WeightFormat); 3] {
+    let p = Architecture::POPSAN;
+    let mut mdc = spec(4, NeuronKind::Dn);
+    mdc.neuron.dn_theta_u_sign = DnThetaUSign::Minus;
+    let mdc = with_architecture(
+        mdc,
+        Architecture {
+            encoder: Encoder::Current,
+            ..p
+        },
+        1,
+    );
+    let ilc = Architecture {
+        decoder: Decoder::LastMem,
+        intra: true,
+        ..p
+    };
+    let mem = Architecture {
+        encoder: Encoder::Current,
+        decoder: Decoder::MaxMem,
+        mem_decay: 0.875,
+        intra: true,
+        ..p
+    };
+    [
+        ("mdc_i16", mdc, WeightFormat::I16),
+        (
+            "ilc_i16",
+            with_architecture(spec(5, NeuronKind::Clif), ilc, 2),
+            WeightFormat::I16,
+        ),
+        (
+            "mem_i8",
+            with_architecture(spec(6, NeuronKind::Lif), mem, 3),
+            WeightFormat::I8,
+        ),
+    ]
+}
+
+#[test]
+fn version_3_goldens_are_what_the_writer_gives_and_run_as_recorded() {
+    for (name, spec, format) in v3_cases() {
+        let bytes = spec.to_bytes(format).unwrap();
+        assert_eq!(u16_at(&bytes, 4), FORMAT_VERSION, "{name}");
+        let got = run(&bytes, 42);
+        if bless() {
+            std::fs::write(dir().join(format!("{name}.snn")), &bytes).unwrap();
+            std::fs::write(
+                dir().join(format!("{name}.json")),
+                serde_json::to_string_pretty(&got).unwrap() + "\n",
+            )
+            .unwrap();
+            continue;
+        }
+        let stored = std::fs::read(dir().join(format!("{name}.snn"))).unwrap();
+        assert!(
+            stored == bytes,
+            "{name}: the writer no longer produces the golden file"
+        );
+        let want = read_json(name);
+        assert_eq!(got, want, "{name}: fixed-point outputs changed");
+        let cases = want.as_array().unwrap();
+        let counts: u64 = cases
+            .iter()
+            .flat_map(|c| c["output_counts"].as_array().unwrap().iter())
+            .map(|x| x.as_u64().unwrap())
+            .sum();
+        assert!(counts > 0, "{name}: the output population never fires");
+        let distinct: std::collections::HashSet<String> =
+            cases.iter().map(|c| c["action_bits"].to_string()).collect();
+        assert!(
+            distinct.len() > 4,
+            "{name}: actions hardly vary: {distinct:?}"
+        );
+    }
 }

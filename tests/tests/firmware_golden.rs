@@ -1,7 +1,8 @@
 //! The QEMU firmware reproduces snn-core's golden vectors bit for bit, on both kernels.
 //!
 //! One firmware instance serves all the golden models: lif_i16 (format version 1) is embedded at
-//! build time, the others are uploaded over the link, lif_i16_v2 as a version-2 file.
+//! build time, the others are uploaded over the link, lif_i16_v2 as a version-2 file and the
+//! baselines' architectures (mdc_i16, ilc_i16, mem_i8) as version-3 files.
 
 use firmware_sim::{Controller, QemuConfig, QemuMcu};
 use hil_link::{McuState, Observation, Propagation};
@@ -76,7 +77,11 @@ fn firmware_matches_golden_vectors_of_every_model() {
         "the ELF embeds lif_i16"
     );
     check(&mut mcu, "lif_i16 (embedded)", &cases);
-    for name in ["clif_i16", "dn_i16", "lif_i8", "lif_i16"] {
+    // Then the version-3 models: the baselines' architectures (current encoder, intra-layer
+    // connections, membrane decoders).
+    for name in [
+        "clif_i16", "dn_i16", "lif_i8", "lif_i16", "mdc_i16", "ilc_i16", "mem_i8",
+    ] {
         let (model, cases) = golden(name);
         let status = mcu.load_model(&model).unwrap();
         assert_eq!(

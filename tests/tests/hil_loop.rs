@@ -53,6 +53,8 @@ fn model() -> Vec<u8> {
         dec_b: vec![0.0; act],
         action_low: vec![-1.0; act],
         action_high: vec![1.0; act],
+        arch: snn_core::Architecture::POPSAN,
+        intra: None,
     };
     spec.to_bytes(WeightFormat::I16).expect("valid spec")
 }

@@ -1,11 +1,14 @@
-//! Backpropagation through time: tanh head, rate decoder, every layer's neuron recurrence
-//! (reference autograd: rectangular surrogate, gradient through the reset term), the weight
-//! gradients in the forward pass's product kind, and the straight-through encoder.
+//! Backpropagation through time: tanh head, rate or membrane decoder, every layer's neuron
+//! recurrence (reference autograd: rectangular surrogate, gradient through the reset term; in the
+//! output population also through the intra-layer term S_{t−1} → I_t), the weight gradients in
+//! the forward pass's product kind, and the straight-through encoder (the current encoder's
+//! input gradient is the same sum over timesteps).
 
 use super::{ResetGrad, SpikingActor, SpikingConfig};
 use crate::nn::parallel::{on_halves, split_rows, split_rows_mut};
 use crate::nn::spike_products::{spike_weight_grad, transpose};
 use crate::nn::{Dims, Gemm, MatRef, ParamBuf};
+use snn_core::Decoder;
 use snn_core::neuron::{Dynamics, NeuronKind};
 
 impl SpikingActor {
@@ -32,39 +35,62 @@ impl SpikingActor {
         let dz = &mut self.d_z[..rows * act];
         self.head.backward(&tr.tanh_z[..rows * act], d_act, dz);
         let w = &p[self.dec_w.clone()];
-        {
-            let gw = &mut grads[self.dec_w.clone()];
-            gw.fill(0.0);
+        let d_spk = &mut self.grad_a[..t_steps * rows * n_out];
+        let (gw, gb) = grads[self.dec_w.start..self.dec_b.end].split_at_mut(n_out);
+        gw.fill(0.0);
+        gb.fill(0.0);
+        if self.config.decoder == Decoder::Rate {
             for b in 0..rows {
                 for j in 0..n_out {
                     gw[j] += dz[b * act + j / pd] * tr.rate[b * n_out + j];
                 }
-            }
-        }
-        {
-            let gb = &mut grads[self.dec_b.clone()];
-            gb.fill(0.0);
-            for b in 0..rows {
                 gb.iter_mut()
                     .zip(&dz[b * act..(b + 1) * act])
                     .for_each(|(g, &d)| *g += d);
             }
-        }
-        // rate = Σ_t S_t / T, so every timestep's spike gets the same gradient.
-        let t_f = t_steps as f32;
-        let d_spk = &mut self.grad_a[..t_steps * rows * n_out];
-        for b in 0..rows {
-            for j in 0..n_out {
-                d_spk[b * n_out + j] = dz[b * act + j / pd] * w[j] / t_f;
+            // rate = Σ_t S_t / T, so every timestep's spike gets the same gradient.
+            let t_f = t_steps as f32;
+            for b in 0..rows {
+                for j in 0..n_out {
+                    d_spk[b * n_out + j] = dz[b * act + j / pd] * w[j] / t_f;
+                }
             }
-        }
-        for t in 1..t_steps {
-            let (first, rest) = d_spk.split_at_mut(rows * n_out);
-            rest[(t - 1) * rows * n_out..t * rows * n_out].copy_from_slice(first);
+            for t in 1..t_steps {
+                let (first, rest) = d_spk.split_at_mut(rows * n_out);
+                rest[(t - 1) * rows * n_out..t * rows * n_out].copy_from_slice(first);
+            }
+        } else {
+            // m_t = decay·m_{t−1} + z_t and the readout takes m_T, the mean or one m_t:
+            // ∂L/∂z_t = ∂L/∂m_t = readout weight of t · ∂L/∂v + decay · ∂L/∂m_{t+1}.
+            let out = tr.spikes.last().expect("at least one layer");
+            let decay = self.config.mem_decay;
+            let t_f = t_steps as f32;
+            for b in 0..rows {
+                for k in 0..act {
+                    let d_v = dz[b * act + k];
+                    let pick = tr.mem_pick[b * act + k];
+                    let mut d_m = 0.0f32;
+                    for t in (0..t_steps).rev() {
+                        let direct = match self.config.decoder {
+                            Decoder::MeanMem => d_v / t_f,
+                            _ if t == pick => d_v,
+                            _ => 0.0,
+                        };
+                        d_m = direct + decay * d_m;
+                        gb[k] += d_m;
+                        let at = (t * rows + b) * n_out + k * pd;
+                        for j in 0..pd {
+                            gw[k * pd + j] += d_m * out[at + j];
+                            d_spk[at + j] = d_m * w[k * pd + j];
+                        }
+                    }
+                }
+            }
         }
 
         let (mut d_out, mut d_in) = (&mut self.grad_a, &mut self.grad_b);
-        for l in (0..self.layers.len()).rev() {
+        let n_layers = self.layers.len();
+        for l in (0..n_layers).rev() {
             let layer = &self.layers[l];
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let width = rows * n;
@@ -75,6 +101,13 @@ impl SpikingActor {
             }
             let (g0, rest) = self.carry[..3 * width].split_at_mut(width);
             let (g1, g2) = rest.split_at_mut(width);
+            let intra = (l + 1 == n_layers && self.config.intra.is_some()).then(|| IntraBack {
+                w: &p[self.intra_w.clone()],
+                pop: pd,
+                n,
+                through: self.config.intra_grad == ResetGrad::Through,
+            });
+            let threads = if intra.is_some() { 1 } else { self.threads };
             let work = BpttRange {
                 dynamics: &self.dynamics,
                 cfg: &self.config,
@@ -88,8 +121,36 @@ impl SpikingActor {
                 d_s: rows_of(d_out, len, width),
                 d_i: d_cur.chunks_exact_mut(width).collect(),
                 carry: [g0, g1, g2],
+                intra,
             };
-            on_halves(work, width, self.threads, BpttRange::split, BpttRange::run);
+            on_halves(work, width, threads, BpttRange::split, BpttRange::run);
+            if l + 1 == n_layers && self.config.intra.is_some() {
+                // I_t gains b_k + Σ_j w_jk·S_j,t−1 within k's group, at every timestep.
+                let (gw, gb) = grads[self.intra_w.start..self.intra_b.end].split_at_mut(n * pd);
+                gw.fill(0.0);
+                gb.fill(0.0);
+                let s_out = &tr.spikes[l + 1];
+                for t in 0..t_steps {
+                    for b in 0..rows {
+                        let d = &d_cur[(t * rows + b) * n..][..n];
+                        gb.iter_mut().zip(d).for_each(|(g, &d)| *g += d);
+                        if t == 0 {
+                            continue;
+                        }
+                        let prev = &s_out[((t - 1) * rows + b) * n..][..n];
+                        for (jj, &sj) in prev.iter().enumerate() {
+                            let g0 = jj / pd * pd;
+                            for i in 0..pd {
+                                gw[jj * pd + i] += sj * d[g0 + i];
+                            }
+                        }
+                    }
+                }
+                gw.iter_mut()
+                    .chain(gb.iter_mut())
+                    .zip(&self.intra_mask)
+                    .for_each(|(g, m)| *g *= m);
+            }
             let s_in = &tr.spikes[l][..t_steps * rows * n_in];
             if gemm {
                 // dW (n × n_in) = dIᵀ · S over all T·B rows.
@@ -149,6 +210,33 @@ struct BpttRange<'a> {
     d_s: Vec<&'a [f32]>,
     d_i: Vec<&'a mut [f32]>,
     carry: [&'a mut [f32]; 3],
+    /// The output population's intra-layer term; such a range is never split.
+    intra: Option<IntraBack<'a>>,
+}
+
+/// What BPTT needs of the intra-layer term: weights `w[J·pop + i]`, group size, layer width.
+struct IntraBack<'a> {
+    w: &'a [f32],
+    pop: usize,
+    n: usize,
+    through: bool,
+}
+
+impl IntraBack<'_> {
+    /// `d_s[e] += Σ_i w_Ji · ∂L/∂I_{t+1}[g·pop + i]`: output neuron J's spike at t feeds its
+    /// group's currents at t + 1.
+    fn add(&self, d_s: &[f32], d_i_next: &[f32], out: &mut [f32]) {
+        let pop = self.pop;
+        for (e, (o, &d)) in out.iter_mut().zip(d_s).enumerate() {
+            let (row, jj) = (e / self.n * self.n, e % self.n);
+            let g0 = row + jj / pop * pop;
+            let mut a = 0.0f32;
+            for i in 0..pop {
+                a += self.w[jj * pop + i] * d_i_next[g0 + i];
+            }
+            *o = d + a;
+        }
+    }
 }
 
 impl BpttRange<'_> {
@@ -175,6 +263,7 @@ impl BpttRange<'_> {
                 d_s: ds_a,
                 d_i: di_a,
                 carry: [g0a, g1a, g2a],
+                intra: None,
             },
             BpttRange {
                 dynamics: d,
@@ -185,6 +274,7 @@ impl BpttRange<'_> {
                 d_s: ds_b,
                 d_i: di_b,
                 carry: [g0b, g1b, g2b],
+                intra: None,
             },
         )
     }
@@ -207,7 +297,10 @@ impl BpttRange<'_> {
             d_s,
             mut d_i,
             carry,
+            intra,
         } = self;
+        let intra = intra.filter(|i| i.through);
+        let mut d_s_intra = vec![0.0f32; if intra.is_some() { carry[0].len() } else { 0 }];
         let through = cfg.reset_grad == ResetGrad::Through;
         let sg = cfg.surrogate;
         let vth = d.v_th;
@@ -223,7 +316,8 @@ impl BpttRange<'_> {
                 for t in (0..h.len()).rev() {
                     // Every slice cut to one length, so the indexing below needs no bounds checks.
                     let n = h[t].len();
-                    let (h, s, d_s, d_i) = (h[t], &s[t][..n], &d_s[t][..n], &mut d_i[t][..n]);
+                    let d_s_t = with_intra(&intra, t, &d_s, &d_i, &mut d_s_intra);
+                    let (h, s, d_s, d_i) = (h[t], &s[t][..n], &d_s_t[..n], &mut d_i[t][..n]);
                     let (gh_next, gc_next) = (&mut gh_next[..n], &mut gc_next[..n]);
                     for k in 0..n {
                         let gs = d_s[k]
@@ -251,7 +345,8 @@ impl BpttRange<'_> {
                 for t in (0..h.len()).rev() {
                     let n = h[t].len();
                     let (v, s, vs) = (h[t], &s[t][..n], &v_start[t][..n]);
-                    let (d_s, d_i) = (&d_s[t][..n], &mut d_i[t][..n]);
+                    let d_s_t = with_intra(&intra, t, &d_s, &d_i, &mut d_s_intra);
+                    let (d_s, d_i) = (&d_s_t[..n], &mut d_i[t][..n]);
                     let (gvp_next, gup_next, gc_next) =
                         (&mut gvp_next[..n], &mut gup_next[..n], &mut gc_next[..n]);
                     for k in 0..n {
@@ -272,5 +367,22 @@ impl BpttRange<'_> {
                 }
             }
         }
+    }
+}
+
+/// ∂L/∂S_t of the row at `t`: the incoming one, plus the intra-layer term from ∂L/∂I_{t+1}.
+fn with_intra<'a>(
+    intra: &Option<IntraBack<'_>>,
+    t: usize,
+    d_s: &[&'a [f32]],
+    d_i: &[&mut [f32]],
+    buf: &'a mut [f32],
+) -> &'a [f32] {
+    match intra {
+        Some(ib) if t + 1 < d_s.len() => {
+            ib.add(d_s[t], &d_i[t + 1][..], buf);
+            buf
+        }
+        _ => d_s[t],
     }
 }

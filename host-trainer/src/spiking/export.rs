@@ -39,6 +39,11 @@ impl SpikingActor {
             dec_b: p[self.dec_b.clone()].to_vec(),
             action_low: action_low.to_vec(),
             action_high: action_high.to_vec(),
+            arch: self.config.architecture(),
+            intra: self.config.intra.is_some().then(|| LayerSpec {
+                weights: p[self.intra_w.clone()].to_vec(),
+                bias: p[self.intra_b.clone()].to_vec(),
+            }),
         }
     }
 }

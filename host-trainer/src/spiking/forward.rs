@@ -1,12 +1,15 @@
 //! The forward pass: encoder, layer currents over all T timesteps at once, the neuron
-//! recurrence through snn-core's [`Dynamics`], the rate decoder and the tanh head.
+//! recurrence through snn-core's [`Dynamics`] (with the output population's intra-layer term),
+//! the rate or membrane decoder and the tanh head, in snn-core's summation orders.
 
 use super::SpikingActor;
 use crate::nn::Gemm;
 use crate::nn::parallel::{on_halves, par_rows, split_rows, split_rows_mut};
 use crate::nn::spike_products::{spike_forward, transpose};
+use snn_core::arch::Readout;
 use snn_core::encoder::{squash_f32, stimulation_f32};
 use snn_core::neuron::{Dynamics, NeuronKind, encoder_step};
+use snn_core::{Decoder, Encoder};
 
 impl SpikingActor {
     /// Actions (`rows × act_dim`) for a batch of observations (`rows × obs_dim`); `g` serves
@@ -49,28 +52,61 @@ impl SpikingActor {
                 }
             },
         );
-        // Encoder potentials are only needed during the forward pass: gradient scratch holds them.
-        let v = &mut self.grad_a[..rows * n_enc];
-        v.fill(0.0);
         let stim = &tr.stim[..rows * n_enc];
-        for t in 0..t_steps {
-            let out = &mut tr.spikes[0][t * rows * n_enc..(t + 1) * rows * n_enc];
-            for ((o, v), &a) in out.iter_mut().zip(v.iter_mut()).zip(stim) {
-                *o = encoder_step(v, a, self.config.enc_threshold) as u8 as f32;
+        let current_encoder = self.config.encoder == Encoder::Current;
+        if current_encoder {
+            // The first layer's input is the stimulation itself, the same at every timestep.
+            for t in 0..t_steps {
+                tr.spikes[0][t * rows * n_enc..(t + 1) * rows * n_enc].copy_from_slice(stim);
+            }
+        } else {
+            // Encoder potentials are only needed here: gradient scratch holds them.
+            let v = &mut self.grad_a[..rows * n_enc];
+            v.fill(0.0);
+            for t in 0..t_steps {
+                let out = &mut tr.spikes[0][t * rows * n_enc..(t + 1) * rows * n_enc];
+                for ((o, v), &a) in out.iter_mut().zip(v.iter_mut()).zip(stim) {
+                    *o = encoder_step(v, a, self.config.enc_threshold) as u8 as f32;
+                }
             }
         }
 
+        let n_layers = self.layers.len();
         for (l, layer) in self.layers.iter().enumerate() {
             let (n_in, n) = (layer.in_dim, layer.out_dim);
             let cur = &mut self.current[..t_steps * rows * n];
             let s_in = &tr.spikes[l][..t_steps * rows * n_in];
-            if gemm {
+            if l == 0 && current_encoder {
+                let (first, rest) = cur.split_at_mut(rows * n);
+                if gemm {
+                    layer.forward(g, p, &s_in[..rows * n_in], first);
+                } else {
+                    let w_t = &mut self.w_t[l];
+                    transpose(&p[layer.weight.clone()], n, n_in, w_t);
+                    analog_forward(
+                        &s_in[..rows * n_in],
+                        n_in,
+                        w_t,
+                        &p[layer.bias.clone()],
+                        first,
+                    );
+                }
+                for t in 1..t_steps {
+                    rest[(t - 1) * rows * n..t * rows * n].copy_from_slice(first);
+                }
+            } else if gemm {
                 layer.forward(g, p, s_in, cur);
             } else {
                 let w_t = &mut self.w_t[l];
                 transpose(&p[layer.weight.clone()], n, n_in, w_t);
                 spike_forward(s_in, n_in, w_t, &p[layer.bias.clone()], cur, self.threads);
             }
+            let intra = (l + 1 == n_layers && self.config.intra.is_some()).then(|| IntraIn {
+                w: &p[self.intra_w.clone()],
+                b: &p[self.intra_b.clone()],
+                pop: self.config.dec_pop,
+                n,
+            });
             let width = rows * n;
             let (c, rest) = self.grad_b[..3 * width].split_at_mut(width);
             let (v, u) = rest.split_at_mut(width);
@@ -91,16 +127,71 @@ impl SpikingActor {
                 c,
                 v,
                 u,
+                intra,
             };
-            on_halves(
-                work,
-                width,
-                self.threads,
-                NeuronRange::split,
-                NeuronRange::run,
-            );
+            // The intra-layer term couples the neurons of an action group: no split.
+            let threads = if work.intra.is_some() {
+                1
+            } else {
+                self.threads
+            };
+            on_halves(work, width, threads, NeuronRange::split, NeuronRange::run);
         }
-        self.decode(rows)
+        match self.config.decoder {
+            Decoder::Rate => self.decode(rows),
+            _ => self.decode_membrane(rows),
+        }
+    }
+
+    /// Membrane decoder and tanh head: per action `m_t = decay·m_{t−1} + (Σ_j w_kj·S_kj,t + b_k)`
+    /// through snn-core's [`Readout`], read as the last, mean or extreme value.
+    fn decode_membrane(&mut self, rows: usize) -> &[f32] {
+        let (t_steps, pd, act) = (self.config.timesteps, self.config.dec_pop, self.act_dim);
+        let n_out = act * pd;
+        let p = &self.params.values;
+        let tr = &mut self.trace;
+        let out = tr.spikes.last().expect("at least one layer");
+        let (w, bias) = (&p[self.dec_w.clone()], &p[self.dec_b.clone()]);
+        let decay = self.config.mem_decay;
+        for b in 0..rows {
+            for k in 0..act {
+                let mut r = Readout::<f32>::new();
+                let (mut t_max, mut t_min) = (0, 0);
+                for t in 0..t_steps {
+                    let s = &out[(t * rows + b) * n_out + k * pd..][..pd];
+                    let mut z = 0.0f32;
+                    for (&wj, &sj) in w[k * pd..(k + 1) * pd].iter().zip(s) {
+                        if sj != 0.0 {
+                            // Spikes are 0/1 here; the gradient check's clamp spikes weight by S.
+                            z += if sj == 1.0 { wj } else { wj * sj };
+                        }
+                    }
+                    let (max, min) = (r.max, r.min);
+                    r.step(decay, bias[k] + z, t == 0);
+                    if t == 0 || r.max != max {
+                        t_max = t;
+                    }
+                    if t == 0 || r.min != min {
+                        t_min = t;
+                    }
+                }
+                let (v, pick) = match self.config.decoder {
+                    Decoder::Rate | Decoder::LastMem => (r.m, t_steps - 1),
+                    Decoder::MeanMem => (r.sum / t_steps as f32, 0),
+                    Decoder::MaxMem if r.extreme() == r.max => (r.max, t_max),
+                    Decoder::MaxMem => (r.min, t_min),
+                };
+                self.z[b * act + k] = v;
+                tr.mem_pick[b * act + k] = pick;
+            }
+        }
+        let (z, tz, a) = (
+            &self.z[..rows * act],
+            &mut tr.tanh_z[..rows * act],
+            &mut self.action[..rows * act],
+        );
+        self.head.forward(z, tz, a);
+        &self.action[..rows * act]
     }
 
     /// Rate decoder and tanh head on the output population's spikes of the trace.
@@ -146,6 +237,49 @@ impl SpikingActor {
     }
 }
 
+/// `out[b][k] = bias[k] + Σ_j x[b][j]·w_t[j][k]`, summed over j in ascending order from zero, as
+/// snn-core's current encoder computes its first layer.
+fn analog_forward(x: &[f32], n_in: usize, w_t: &[f32], bias: &[f32], out: &mut [f32]) {
+    let n = bias.len();
+    for (xr, orow) in x.chunks_exact(n_in).zip(out.chunks_exact_mut(n)) {
+        orow.fill(0.0);
+        for (j, &xj) in xr.iter().enumerate() {
+            orow.iter_mut()
+                .zip(&w_t[j * n..(j + 1) * n])
+                .for_each(|(o, &w)| *o += xj * w);
+        }
+        orow.iter_mut().zip(bias).for_each(|(o, &b)| *o += b);
+    }
+}
+
+/// The intra-layer term's parameters: weights `w[J·pop + i]`, biases, group size, layer width.
+#[derive(Clone, Copy)]
+struct IntraIn<'a> {
+    w: &'a [f32],
+    b: &'a [f32],
+    pop: usize,
+    n: usize,
+}
+
+impl IntraIn<'_> {
+    /// `input[e] = cur[e] + (b_k + Σ_j w_jk)` over the neurons j of k's group that spiked in
+    /// `prev` (rows of `n` neurons), in snn-core's order.
+    fn add(&self, cur: &[f32], prev: &[f32], input: &mut [f32]) {
+        let pop = self.pop;
+        for (e, (o, &c)) in input.iter_mut().zip(cur).enumerate() {
+            let (row, k) = (e / self.n * self.n, e % self.n);
+            let (g, i) = (k / pop, k % pop);
+            let mut a = 0.0f32;
+            for j in g * pop..(g + 1) * pop {
+                if prev[row + j] != 0.0 {
+                    a += self.w[j * pop + i];
+                }
+            }
+            *o = c + (self.b[k] + a);
+        }
+    }
+}
+
 /// One range of a layer's neurons for the forward recurrence: per-timestep rows of the input
 /// currents and of the recorded H (DN: V), spikes and DN start-of-step V; the running state.
 struct NeuronRange<'a> {
@@ -157,6 +291,8 @@ struct NeuronRange<'a> {
     c: &'a mut [f32],
     v: &'a mut [f32],
     u: &'a mut [f32],
+    /// The output population's intra-layer term; such a range is never split.
+    intra: Option<IntraIn<'a>>,
 }
 
 impl NeuronRange<'_> {
@@ -179,6 +315,7 @@ impl NeuronRange<'_> {
                 c: c_a,
                 v: v_a,
                 u: u_a,
+                intra: None,
             },
             NeuronRange {
                 dynamics: d,
@@ -189,6 +326,7 @@ impl NeuronRange<'_> {
                 c: c_b,
                 v: v_b,
                 u: u_b,
+                intra: None,
             },
         )
     }
@@ -204,12 +342,26 @@ impl NeuronRange<'_> {
             c,
             v,
             u,
+            intra,
         } = self;
         c.fill(0.0);
         v.fill(0.0);
         u.fill(0.0);
+        let mut with_intra = vec![0.0f32; if intra.is_some() { c.len() } else { 0 }];
         // Zipped slices, not indices: without bounds checks the LIF and CLIF loops vectorise.
-        for (t, cur) in cur.iter().enumerate() {
+        for (t, &cur) in cur.iter().enumerate() {
+            let cur: &[f32] = match &intra {
+                // At t = 0 no output neuron has spiked yet: only the bias acts.
+                Some(ic) if t == 0 => {
+                    ic.add(cur, &vec![0.0; cur.len()], &mut with_intra);
+                    &with_intra
+                }
+                Some(ic) => {
+                    ic.add(cur, &s[t - 1][..], &mut with_intra);
+                    &with_intra
+                }
+                None => cur,
+            };
             let (h, s) = (&mut *h[t], &mut *s[t]);
             let out = h.iter_mut().zip(s.iter_mut());
             match d.kind {

@@ -21,6 +21,7 @@ use crate::nn::{Linear, NnError, ParamBuf, ParamLayout, TanhScale};
 use rand::Rng;
 use snn_core::encoder::{REFERENCE_SIGMA, REFERENCE_THRESHOLD, reference_mean};
 use snn_core::neuron::{Dynamics, NeuronKind, NeuronParams};
+use snn_core::{Decoder, Encoder};
 use std::ops::Range;
 
 /// Whether gradients flow through the reset multiplier (1 − S_{t−1}).
@@ -33,6 +34,54 @@ pub enum ResetGrad {
     Through,
     /// Reset treated as a constant, as hand-written BPTT after PopSAN-supp Eq. 9 does.
     Detached,
+}
+
+/// The output population's intra-layer connections (ILC-SAN) and the ablations of its paper:
+/// which of self, lateral (same action group) and bias terms are trained; the others stay 0.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntraConnections {
+    /// No intra-layer connections (every other published SAN).
+    None,
+    /// Self, lateral and bias (ILC-SAN's default).
+    Full,
+    /// Self and lateral, no bias.
+    NoBias,
+    /// Lateral and bias.
+    NoSelf,
+    /// Self and bias.
+    NoLateral,
+    /// Self only.
+    #[value(name = "self")]
+    #[serde(rename = "self")]
+    SelfOnly,
+    /// Lateral only.
+    Lateral,
+    /// Bias only.
+    Bias,
+}
+
+impl IntraConnections {
+    /// (self, lateral, bias): which terms are trained.
+    pub const fn terms(self) -> (bool, bool, bool) {
+        match self {
+            IntraConnections::None => (false, false, false),
+            IntraConnections::Full => (true, true, true),
+            IntraConnections::NoBias => (true, true, false),
+            IntraConnections::NoSelf => (false, true, true),
+            IntraConnections::NoLateral => (true, false, true),
+            IntraConnections::SelfOnly => (true, false, false),
+            IntraConnections::Lateral => (false, true, false),
+            IntraConnections::Bias => (false, false, true),
+        }
+    }
+
+    /// Whether the model has the intra-layer term at all.
+    pub const fn is_some(self) -> bool {
+        !matches!(self, IntraConnections::None)
+    }
 }
 
 /// How a layer's products with binary spikes (currents and weight gradients) are computed.
@@ -99,6 +148,16 @@ pub struct SpikingConfig {
     pub reset_grad: ResetGrad,
     /// Surrogate gradient.
     pub surrogate: Surrogate,
+    /// What drives the first layer: encoder spikes or (MDC-SAN) the stimulations themselves.
+    pub encoder: Encoder,
+    /// How actions are read out: firing rates or (ILC-SAN) a membrane integrator.
+    pub decoder: Decoder,
+    /// Leak of the membrane decoder's integrator.
+    pub mem_decay: f32,
+    /// Intra-layer connections of the output population.
+    pub intra: IntraConnections,
+    /// Gradient through the intra-layer recurrence S_{t−1} → I_t (detached only for checks).
+    pub intra_grad: ResetGrad,
 }
 
 impl SpikingConfig {
@@ -113,6 +172,22 @@ impl SpikingConfig {
             enc_threshold: REFERENCE_THRESHOLD,
             reset_grad: ResetGrad::Through,
             surrogate: Surrogate::REFERENCE,
+            encoder: Encoder::Spike,
+            decoder: Decoder::Rate,
+            mem_decay: 1.0,
+            intra: IntraConnections::None,
+            intra_grad: ResetGrad::Through,
+        }
+    }
+
+    /// The model file's record of this architecture.
+    pub fn architecture(&self) -> snn_core::Architecture {
+        snn_core::Architecture {
+            encoder: self.encoder,
+            decoder: self.decoder,
+            mem_decay: self.mem_decay,
+            intra: self.intra.is_some(),
+            intra_shift: 0,
         }
     }
 }
@@ -136,6 +211,8 @@ pub struct Trace {
     pub rate: Vec<f32>,
     /// tanh of the decoder output, `B × act_dim`.
     pub tanh_z: Vec<f32>,
+    /// Membrane decoders: the timestep whose integrator value [`Decoder::MaxMem`] read, `B × act_dim`.
+    pub mem_pick: Vec<usize>,
 }
 
 /// A spiking actor network with its parameters, workspaces and the last forward trace.
@@ -154,6 +231,10 @@ pub struct SpikingActor {
     layers: Vec<Linear>,
     dec_w: Range<usize>,
     dec_b: Range<usize>,
+    intra_w: Range<usize>,
+    intra_b: Range<usize>,
+    /// 1 where an intra-layer parameter (weights, then biases) is trained, 0 where it stays 0.
+    intra_mask: Vec<f32>,
     head: TanhScale,
     trace: Trace,
     threads: usize,
@@ -198,10 +279,34 @@ impl SpikingActor {
             .collect();
         let dec_w = layout.alloc(act_dim * pd, Init::torch_default(pd));
         let dec_b = layout.alloc(act_dim, Init::torch_default(pd));
+        // Allocated last, so the draws of every other parameter are those of a model without.
+        let n_out = act_dim * pd;
+        let (intra_w, intra_b, intra_mask) = if config.intra.is_some() {
+            let (own, lateral, bias) = config.intra.terms();
+            let mut mask: Vec<f32> = (0..n_out * pd)
+                .map(|e| {
+                    let (j, i) = (e / pd % pd, e % pd);
+                    f32::from(u8::from(if i == j { own } else { lateral }))
+                })
+                .collect();
+            mask.extend(std::iter::repeat_n(f32::from(u8::from(bias)), n_out));
+            (
+                layout.alloc(n_out * pd, Init::torch_default(pd)),
+                layout.alloc(n_out, Init::torch_default(pd)),
+                mask,
+            )
+        } else {
+            let end = layout.len();
+            (end..end, end..end, Vec::new())
+        };
         let mut params = layout.init(rng);
         for (n, mu) in params.values[enc_mu.clone()].iter_mut().enumerate() {
             *mu = reference_mean(n % pe, pe);
         }
+        params.values[intra_w.start..intra_b.end]
+            .iter_mut()
+            .zip(&intra_mask)
+            .for_each(|(p, m)| *p *= m);
         let widest = *widths.iter().max().unwrap_or(&1);
         let trace = Trace {
             rows: 0,
@@ -224,6 +329,7 @@ impl SpikingActor {
             },
             rate: vec![0.0; max_rows * act_dim * pd],
             tanh_z: vec![0.0; max_rows * act_dim],
+            mem_pick: vec![0; max_rows * act_dim],
         };
         Ok(SpikingActor {
             params,
@@ -237,6 +343,9 @@ impl SpikingActor {
             layers,
             dec_w,
             dec_b,
+            intra_w,
+            intra_b,
+            intra_mask,
             head: bounds,
             trace,
             threads: 1,
@@ -299,6 +408,21 @@ impl SpikingActor {
     /// Parameter ranges of the decoder weights and biases.
     pub fn decoder_ranges(&self) -> (Range<usize>, Range<usize>) {
         (self.dec_w.clone(), self.dec_b.clone())
+    }
+
+    /// Parameter ranges of the intra-layer weights (`w[J·dec_pop + i]`, J the presynaptic output
+    /// neuron) and biases; empty without intra-layer connections.
+    pub fn intra_ranges(&self) -> (Range<usize>, Range<usize>) {
+        (self.intra_w.clone(), self.intra_b.clone())
+    }
+
+    /// Indices of the parameters an intra-layer ablation holds at zero (no gradient ever).
+    pub fn frozen_params(&self) -> Vec<usize> {
+        (self.intra_w.start..self.intra_b.end)
+            .zip(&self.intra_mask)
+            .filter(|&(_, &m)| m == 0.0)
+            .map(|(i, _)| i)
+            .collect()
     }
 
     /// The record of the last forward pass.
