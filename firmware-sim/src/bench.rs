@@ -13,7 +13,8 @@ use crate::qemu::{QemuConfig, QemuMcu};
 use hil_link::Propagation;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use snn_core::{ModelSpec, NeuronKind, Q16, WeightFormat};
+use snn_core::neuron::DnThetaUSign;
+use snn_core::{Architecture, Decoder, Encoder, ModelSpec, NeuronKind, Q16, WeightFormat};
 use std::path::{Path, PathBuf};
 
 /// A task's observation and action dimensions.
@@ -44,10 +45,55 @@ pub const HIDDEN: [usize; 2] = [256, 256];
 /// Neurons per observation / action dimension.
 const POP: usize = 10;
 
+/// The architectures the bench measures: the PT paper's SAN and the published baselines'.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Arch {
+    /// LIF neurons, spike encoder, rate decoder (PT-LIF's network).
+    PtLif,
+    /// MDC-SAN: DN neurons (θu sign minus), current encoder, rate decoder.
+    MdcSan,
+    /// ILC-SAN: CLIF neurons, intra-layer connections, last-membrane decoder.
+    IlcSan,
+}
+
 /// A random LIF actor of `shape` with two hidden layers of 256, T = 5 (snn-core's test recipe
 /// at gain 2).
 pub fn random_spec(seed: u64, shape: Shape) -> ModelSpec {
-    snn_core::random_spec(seed, NeuronKind::Lif, shape.obs, shape.act, &HIDDEN, 2.0)
+    random_spec_of(seed, shape, Arch::PtLif)
+}
+
+/// A random actor of `shape` and architecture `arch` (DN at gain 1, the others at gain 2, which
+/// keeps every kind's firing in the 15-40 % of trained actors; the membrane decoder's weights
+/// divided by T, so its integrator stays inside tanh's slope).
+pub fn random_spec_of(seed: u64, shape: Shape, arch: Arch) -> ModelSpec {
+    let (kind, gain) = match arch {
+        Arch::PtLif => (NeuronKind::Lif, 2.0),
+        Arch::MdcSan => (NeuronKind::Dn, 1.0),
+        Arch::IlcSan => (NeuronKind::Clif, 2.0),
+    };
+    let mut spec = snn_core::random_spec(seed, kind, shape.obs, shape.act, &HIDDEN, gain);
+    let p = Architecture::POPSAN;
+    let record = match arch {
+        Arch::PtLif => p,
+        Arch::MdcSan => {
+            spec.neuron.dn_theta_u_sign = DnThetaUSign::Minus;
+            Architecture {
+                encoder: Encoder::Current,
+                ..p
+            }
+        }
+        Arch::IlcSan => {
+            let t = spec.timesteps as f32;
+            spec.dec_w.iter_mut().for_each(|w| *w /= t);
+            spec.dec_b.iter_mut().for_each(|b| *b /= t);
+            Architecture {
+                decoder: Decoder::LastMem,
+                intra: true,
+                ..p
+            }
+        }
+    };
+    snn_core::with_architecture(spec, record, seed)
 }
 
 /// `spec` with every weight scaled by 0.03 but one per layer at 1.0, which sets the i16 scale.
@@ -135,6 +181,8 @@ pub struct Row {
     pub firing: f32,
     /// Mean synaptic operations per inference.
     pub sops: u64,
+    /// Dense multiply-accumulates per inference (the current encoder's first layer).
+    pub macs: u64,
 }
 
 /// Why the benchmark stopped.
@@ -151,8 +199,14 @@ pub enum BenchError {
     Mismatch(String),
 }
 
-/// Runs `samples` observations per configuration on QEMU (one instance per firmware build).
-pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, BenchError> {
+/// Runs `samples` observations per configuration of architecture `arch` on QEMU (one instance
+/// per firmware build).
+pub fn run(
+    config: &QemuConfig,
+    samples: usize,
+    seed: u64,
+    arch: Arch,
+) -> Result<Vec<Row>, BenchError> {
     let mut qemu = QemuMcu::start(config)?;
     let dsp_path = dsp_elf();
     let mut dsp = if dsp_path.is_file() {
@@ -172,9 +226,9 @@ pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, B
     let cases = [HOPPER, ANT]
         .into_iter()
         .flat_map(|shape| [(shape, WeightFormat::I16), (shape, WeightFormat::I8)])
-        .chain(dsp.is_some().then_some((HOPPER_SMALL, WeightFormat::I16)));
+        .chain((dsp.is_some() && arch == Arch::PtLif).then_some((HOPPER_SMALL, WeightFormat::I16)));
     for (shape, format) in cases {
-        let spec = random_spec(seed, shape);
+        let spec = random_spec_of(seed, shape, arch);
         let spec = if shape.name == HOPPER_SMALL.name {
             small_weights(spec)
         } else {
@@ -187,12 +241,17 @@ pub fn run(config: &QemuConfig, samples: usize, seed: u64) -> Result<Vec<Row>, B
         }
         let mut host = HostMcu::new(&bytes);
         let obs = observations(seed, samples, shape.obs);
+        let macs = snn_core::AlignedBuf::new(&bytes)
+            .model()
+            .map_err(BenchError::Model)?
+            .actor_macs();
         let mut config = Config {
             shape,
             format,
             model_bytes: bytes.len(),
             obs: &obs,
             host: &mut host,
+            macs,
         };
         for kernel in [BenchKernel::Dense, BenchKernel::Event] {
             rows.push(config.measure(&mut qemu, kernel)?);
@@ -211,6 +270,7 @@ struct Config<'a> {
     model_bytes: usize,
     obs: &'a [Vec<i32>],
     host: &'a mut HostMcu,
+    macs: u64,
 }
 
 impl Config<'_> {
@@ -251,6 +311,7 @@ impl Config<'_> {
             ),
             firing: fired as f32 / slots.max(1) as f32,
             sops: sops / self.obs.len().max(1) as u64,
+            macs: self.macs,
         })
     }
 }

@@ -27,6 +27,9 @@ enum Cmd {
         /// Seed of the random models and observations.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Architecture of the random models.
+        #[arg(long, value_enum, default_value_t = bench::Arch::PtLif)]
+        arch: bench::Arch,
     },
     /// Runs the exported actor in a hardware-in-the-loop loop with the MuJoCo task.
     ///
@@ -53,6 +56,9 @@ enum Cmd {
         /// Seed (the bench's default is 7).
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Architecture.
+        #[arg(long, value_enum, default_value_t = bench::Arch::PtLif)]
+        arch: bench::Arch,
         /// Output file.
         #[arg(long)]
         out: PathBuf,
@@ -235,21 +241,25 @@ fn main() -> Result<()> {
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match Cli::parse().command {
         Cmd::Run(args) => run(args)?,
-        Cmd::Bench { samples, seed } => {
+        Cmd::Bench {
+            samples,
+            seed,
+            arch,
+        } => {
             let config = QemuConfig::locate()?;
-            let rows = bench::run(&config, samples, seed)?;
+            let rows = bench::run(&config, samples, seed, arch)?;
             println!(
                 "QEMU mps2-an386 Cortex-M4F, -icount shift=0 (SysTick × 40 = guest instructions), \
-                 LIF, T = 5, hidden {HIDDEN:?}, {samples} random observations per row; \
+                 {arch:?}, T = 5, hidden {HIDDEN:?}, {samples} random observations per row; \
                  every result equal to the host fixed-point path bit for bit.\n"
             );
             println!(
-                "| shape (obs, act) | weights | model bytes | kernel | insns/inference (median) | min–max | layer firing | SOPs |"
+                "| shape (obs, act) | weights | model bytes | kernel | insns/inference (median) | min–max | layer firing | SOPs | MACs |"
             );
-            println!("|---|---|---|---|---|---|---|---|");
+            println!("|---|---|---|---|---|---|---|---|---|");
             for r in &rows {
                 println!(
-                    "| {} ({}, {}) | {:?} | {} | {:?} | {} | {}–{} | {:.1} % | {} |",
+                    "| {} ({}, {}) | {:?} | {} | {:?} | {} | {}–{} | {:.1} % | {} | {} |",
                     r.shape.name,
                     r.shape.obs,
                     r.shape.act,
@@ -260,7 +270,8 @@ fn main() -> Result<()> {
                     r.range.0,
                     r.range.1,
                     100.0 * r.firing,
-                    r.sops
+                    r.sops,
+                    r.macs
                 );
             }
             println!();
@@ -285,13 +296,14 @@ fn main() -> Result<()> {
             shape,
             weights,
             seed,
+            arch,
             out,
         } => {
             let shape = match shape {
                 ShapeArg::Hopper => bench::HOPPER,
                 ShapeArg::Ant => bench::ANT,
             };
-            let bytes = bench::random_spec(seed, shape).to_bytes(weights.into())?;
+            let bytes = bench::random_spec_of(seed, shape, arch).to_bytes(weights.into())?;
             std::fs::write(&out, &bytes)?;
             println!("{}: {} bytes", out.display(), bytes.len());
         }

@@ -458,6 +458,7 @@ pub fn run_with_progress(
     let energy = EnergyModel::PAPER.estimate(&Counters {
         sops: sops.round() as u64,
         dense_macs: model.dense_ann_macs(),
+        macs: model.actor_macs(),
         ..Counters::default()
     });
     let qemu = opts.backend == Backend::Qemu;

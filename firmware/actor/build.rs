@@ -62,7 +62,12 @@ fn main() {
             ),
         ]
         .map(|(name, doc, v)| format!("/// {doc}.\npub const {name}: usize = {v};\n"))
-        .concat();
+        .concat()
+            + &format!(
+                "/// Whether the embedded model needs the baselines' architecture code (else only \
+                 the PopSAN path is compiled).\npub const GENERAL: bool = {};\n",
+                !m.arch.is_popsan()
+            );
         fs::write(out.join("model_dims.rs"), dims).expect("OUT_DIR is writable");
         fs::write(out.join("model_static.rs"), model_static(&m, buf.bytes()))
             .expect("OUT_DIR is writable");

@@ -8,7 +8,7 @@ use crate::msg::{InferFault, MAX_OBS, MAX_OUTPUT_COUNTS, ModelFault};
 use core::fmt;
 use snn_core::model::{self, MAX_ACT, MAX_HIDDEN, MAX_POP, MAX_TIMESTEPS, MAX_WIDTH};
 use snn_core::{
-    Encoder, F32Path, FixedActor, FixedPath, Model, NeuronKind, WeightFormat, Workspace,
+    Architecture, F32Path, FixedActor, FixedPath, Model, NeuronKind, WeightFormat, Workspace,
 };
 
 /// Neuron-state words of a controller's workspace (an Ant-shaped DN model needs about 2.4 k).
@@ -53,12 +53,12 @@ pub fn model_crc(bytes: &[u8]) -> u32 {
 }
 
 /// The sizes of an actor that decide whether a controller can run it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActorShape<'a> {
     /// Neuron model of the spiking layers (it sets the state words per neuron).
     pub neuron: NeuronKind,
-    /// What drives the first layer (the current encoder keeps that layer's currents).
-    pub encoder: Encoder,
+    /// Encoder, decoder and intra-layer connections (each may add state words).
+    pub arch: Architecture,
     /// Observation dimension.
     pub obs_dim: usize,
     /// Action dimension.
@@ -256,9 +256,14 @@ pub fn check_shape(shape: &ActorShape<'_>) -> Result<(), LimitError> {
     }
     at_most(Quantity::OutputNeurons, output, Limit::WorkspaceWidth)?;
     at_most(Quantity::OutputNeurons, output, Limit::MaxOutputCounts)?;
-    let first = s.hidden.first().copied().unwrap_or(output);
-    let spiking = s.hidden.iter().sum::<usize>() + output;
-    let words = model::state_words(s.neuron, s.encoder, encoder, first, spiking);
+    let sizes = model::StateSizes {
+        encoder_neurons: encoder,
+        first_width: s.hidden.first().copied().unwrap_or(output),
+        spiking_neurons: s.hidden.iter().sum::<usize>() + output,
+        output_neurons: output,
+        act_dim: s.act_dim,
+    };
+    let words = model::state_words(s.neuron, &s.arch, &sizes);
     at_most(Quantity::StateWords, words, Limit::WorkspaceState)
 }
 

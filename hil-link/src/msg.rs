@@ -268,6 +268,8 @@ pub enum InferFault {
     },
     /// The model has f32 weights.
     NotQuantised,
+    /// The firmware was built for the PopSAN architecture only and the model has another.
+    ArchitectureNotBuilt,
 }
 
 impl From<&InferError> for InferFault {
@@ -288,6 +290,7 @@ impl From<&InferError> for InferFault {
                 width: width as u32,
             },
             E::NotQuantised => InferFault::NotQuantised,
+            E::ArchitectureNotBuilt => InferFault::ArchitectureNotBuilt,
         }
     }
 }

@@ -385,6 +385,7 @@ impl Writer<'_> {
                 self.variant(3, &[state_words, width])
             }
             InferFault::NotQuantised => self.variant(4, &[]),
+            InferFault::ArchitectureNotBuilt => self.variant(5, &[]),
         }
     }
 

@@ -7,7 +7,8 @@ use hil_link::{
 };
 use proptest::prelude::*;
 use snn_core::{
-    AlignedBuf, Architecture, Encoder, NeuronKind, WeightFormat, random_spec_pop, with_architecture,
+    AlignedBuf, Architecture, Decoder, Encoder, NeuronKind, WeightFormat, random_spec_pop,
+    with_architecture,
 };
 
 /// A random quantised model of `shape`, if a model file can express it at all.
@@ -22,11 +23,9 @@ fn model_bytes(shape: &ActorShape<'_>, seed: u64, format: WeightFormat) -> Optio
         2.0,
     );
     spec.timesteps = u8::try_from(shape.timesteps).ok()?;
-    let arch = Architecture {
-        encoder: shape.encoder,
-        ..Architecture::POPSAN
-    };
-    with_architecture(spec, arch, seed).to_bytes(format).ok()
+    with_architecture(spec, shape.arch, seed)
+        .to_bytes(format)
+        .ok()
 }
 
 fn loads_on_a_controller(shape: &ActorShape<'_>, seed: u64, format: WeightFormat) -> bool {
@@ -36,7 +35,7 @@ fn loads_on_a_controller(shape: &ActorShape<'_>, seed: u64, format: WeightFormat
 
 const HOPPER: ActorShape<'static> = ActorShape {
     neuron: NeuronKind::Lif,
-    encoder: Encoder::Spike,
+    arch: Architecture::POPSAN,
     obs_dim: 11,
     act_dim: 3,
     enc_pop: 10,
@@ -92,7 +91,7 @@ fn state_words_are_counted_as_the_workspace_lays_them_out() {
     // is exactly the controller's 8192 words.
     let exact = ActorShape {
         neuron: NeuronKind::Dn,
-        encoder: Encoder::Spike,
+        arch: Architecture::POPSAN,
         obs_dim: 1,
         act_dim: 1,
         enc_pop: 1,
@@ -118,7 +117,10 @@ fn state_words_are_counted_as_the_workspace_lays_them_out() {
     assert!(!loads_on_a_controller(&over, 1, WeightFormat::I8));
     // The current encoder also keeps the first layer's currents: 1000 more words.
     let current = ActorShape {
-        encoder: Encoder::Current,
+        arch: Architecture {
+            encoder: Encoder::Current,
+            ..Architecture::POPSAN
+        },
         hidden: &[1000, 1000, 720 - 334],
         ..exact
     };
@@ -196,9 +198,12 @@ proptest! {
         seed in any::<u64>(),
         i8 in any::<bool>(),
         current in any::<bool>(),
+        intra in any::<bool>(),
+        decoder in prop_oneof![Just(Decoder::Rate), Just(Decoder::LastMem), Just(Decoder::MaxMem)],
     ) {
         let encoder = if current { Encoder::Current } else { Encoder::Spike };
-        let shape = ActorShape { neuron, encoder, obs_dim, act_dim, enc_pop, dec_pop, hidden: &hidden, timesteps };
+        let arch = Architecture { encoder, decoder, intra, ..Architecture::POPSAN };
+        let shape = ActorShape { neuron, arch, obs_dim, act_dim, enc_pop, dec_pop, hidden: &hidden, timesteps };
         let widths: Vec<usize> = std::iter::once(obs_dim * enc_pop)
             .chain(hidden.iter().copied())
             .chain(std::iter::once(act_dim * dec_pop))

@@ -127,6 +127,7 @@ fn infer_fault() -> impl Strategy<Value = InferFault> {
         (any::<u32>(), any::<u32>())
             .prop_map(|(state_words, width)| InferFault::WorkspaceTooSmall { state_words, width }),
         Just(InferFault::NotQuantised),
+        Just(InferFault::ArchitectureNotBuilt),
     ]
 }
 

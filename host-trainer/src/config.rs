@@ -340,7 +340,13 @@ impl TrainConfig {
         let env = mujoco_tasks::make(&self.env).map_err(|e| ConfigError::Invalid(e.to_string()))?;
         let shape = hil_link::ActorShape {
             neuron,
-            encoder: self.encoder,
+            arch: snn_core::Architecture {
+                encoder: self.encoder,
+                decoder: self.decoder,
+                mem_decay: self.mem_decay,
+                intra: self.intra.is_some(),
+                intra_shift: 0,
+            },
             obs_dim: env.obs_dim(),
             act_dim: env.action_dim(),
             enc_pop: self.enc_pop,

@@ -222,7 +222,7 @@ where
             .x_desc("env steps")
             .y_desc(y_desc)
             .x_label_formatter(&step_label)
-            .y_label_formatter(&|y| format!("{y:.0}"))
+            .y_label_formatter(&|y| axis_label(*y, hi - lo))
             .x_labels(6)
             .draw()
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -303,4 +303,30 @@ pub fn plot(runs: &[PathBuf], out: &Path, metric: Option<&str>) -> Result<Vec<Cu
         y_desc,
     )?;
     Ok(curves)
+}
+
+/// A y tick label with as many decimals as a span of `span` needs (returns in thousands show
+/// none, an MSE of 0.01 shows three), and scientific notation for spans below 1e-3.
+fn axis_label(y: f64, span: f64) -> String {
+    if span >= 10.0 {
+        format!("{y:.0}")
+    } else if span >= 1e-3 {
+        let decimals = (1.0 - span.log10().floor()).max(1.0) as usize;
+        format!("{y:.decimals$}")
+    } else {
+        format!("{y:.1e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::axis_label;
+
+    #[test]
+    fn tick_labels_resolve_the_axis_span() {
+        assert_eq!(axis_label(9348.7, 9000.0), "9349");
+        assert_eq!(axis_label(4.26, 5.0), "4.3");
+        assert_eq!(axis_label(0.0129, 0.03), "0.013");
+        assert_eq!(axis_label(2.5e-5, 1e-4), "2.5e-5");
+    }
 }

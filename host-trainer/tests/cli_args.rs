@@ -19,6 +19,11 @@ fn enum_flags_fail_at_parse_time_with_their_choices() {
         ("--proxy-loss", ["mean", "sum-over-actions"]),
         ("--dn-theta-u-sign", ["plus", "minus"]),
         ("--reset-grad", ["through", "detached"]),
+        ("--encoder", ["spike", "current"]),
+        ("--decoder", ["rate", "last-mem"]),
+        ("--intra", ["full", "no-bias"]),
+        ("--recipe", ["pt", "published"]),
+        ("--actor", ["pop-san", "ilc-san"]),
     ] {
         let (ok, err) = run(&["train", flag, "bogus"]);
         assert!(!ok, "{flag} bogus was accepted");

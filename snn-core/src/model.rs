@@ -164,29 +164,47 @@ impl Header {
     }
 }
 
-/// State words a workspace needs for a network of this shape: the encoder's potentials and
-/// stimulations, then `kind.state_words()` per neuron of the spiking layers (hidden layers and the
-/// output population), as [`crate::network`] lays them out; with the current encoder
-/// ([`crate::Encoder::Current`]) also the first layer's input currents, `first_width` words,
-/// which are the same at every timestep and computed once.
+/// The sizes of a network that decide its workspace's state words.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StateSizes {
+    /// Encoder neurons, obs_dim · enc_pop.
+    pub encoder_neurons: usize,
+    /// Neurons of the first spiking layer.
+    pub first_width: usize,
+    /// Neurons of all spiking layers (hidden layers and the output population).
+    pub spiking_neurons: usize,
+    /// Output-population neurons, act_dim · dec_pop.
+    pub output_neurons: usize,
+    /// Action dimensions.
+    pub act_dim: usize,
+}
+
+/// State words a workspace needs for a network of this shape, as [`crate::network`] lays them
+/// out: the encoder's potentials and stimulations; with the current encoder the first layer's
+/// input currents (the same at every timestep, computed once); `kind.state_words()` per neuron of
+/// the spiking layers; with intra-layer connections the output population's spikes of the
+/// previous timestep; with a membrane decoder four words per action (its integrator, sum,
+/// maximum and minimum).
 ///
 /// A function of the shape alone, so deployment limits can be checked before a model exists;
 /// [`Model::state_words`] is this of a loaded model. Saturates instead of overflowing.
-pub const fn state_words(
-    kind: NeuronKind,
-    encoder: crate::Encoder,
-    encoder_neurons: usize,
-    first_width: usize,
-    spiking_neurons: usize,
-) -> usize {
-    let cache = match encoder {
+pub const fn state_words(kind: NeuronKind, arch: &Architecture, s: &StateSizes) -> usize {
+    let cache = match arch.encoder {
         crate::Encoder::Spike => 0,
-        crate::Encoder::Current => first_width,
+        crate::Encoder::Current => s.first_width,
     };
-    encoder_neurons
+    let prev = if arch.intra { s.output_neurons } else { 0 };
+    let readout = if arch.decoder.is_membrane() {
+        s.act_dim.saturating_mul(4)
+    } else {
+        0
+    };
+    s.encoder_neurons
         .saturating_mul(2)
         .saturating_add(cache)
-        .saturating_add(kind.state_words().saturating_mul(spiking_neurons))
+        .saturating_add(kind.state_words().saturating_mul(s.spiking_neurons))
+        .saturating_add(prev)
+        .saturating_add(readout)
 }
 
 /// Where a model came from: the training run that exported it (format version 2).
@@ -681,13 +699,15 @@ impl<'a> Model<'a> {
 
     /// State words a workspace needs: encoder potentials and stimulations plus neuron state.
     pub fn state_words(&self) -> usize {
-        state_words(
-            self.header.neuron.kind,
-            self.arch.encoder,
-            self.encoder_neurons(),
-            self.layers[0].outputs,
-            self.layers.iter().map(|l| l.outputs).sum(),
-        )
+        let h = &self.header;
+        let sizes = StateSizes {
+            encoder_neurons: self.encoder_neurons(),
+            first_width: self.layers[0].outputs,
+            spiking_neurons: self.layers.iter().map(|l| l.outputs).sum(),
+            output_neurons: h.output_neurons(),
+            act_dim: h.act_dim as usize,
+        };
+        state_words(h.neuron.kind, &self.arch, &sizes)
     }
 
     /// Dense multiply-accumulates the spiking actor itself does per inference: the current

@@ -59,6 +59,12 @@ pub enum InferError {
     /// The fixed-point path needs quantised (i16/i8) weights.
     #[error("the fixed-point path needs a quantised model (i16 or i8 weights)")]
     NotQuantised,
+    /// [`Actor::infer_with`] was built for the PopSAN architecture only and the model has
+    /// another (current encoder, intra-layer connections or a membrane decoder).
+    #[error(
+        "this build runs only spike-encoded, rate-decoded models without intra-layer connections"
+    )]
+    ArchitectureNotBuilt,
 }
 
 /// Activity measured during one inference.
@@ -128,17 +134,18 @@ pub trait Numeric {
         out: &mut [Self::S],
     );
     /// Intra-layer current of output neuron `k`: `b_k + Σ_j w_jk` over the neurons j of its
-    /// action group (`pop` neurons) flagged in `prev`, in ascending j.
+    /// action group (`pop` neurons) that spiked at the previous timestep (`prev[j]` nonzero), in
+    /// ascending j.
     fn intra_current(
         intra: &Intra<'_>,
         plan: &Self::Plan,
         pop: usize,
-        prev: &[u8],
+        prev: &[Self::S],
         k: usize,
     ) -> Self::S;
-    /// Membrane decoder drive of every action, `z_k = Σ_j w_kj + b_k` over the output neurons
-    /// listed in `fired` (ascending).
-    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [Self::S]);
+    /// Membrane decoder drive of action `k`, `z_k = Σ_j w_kj + b_k` over its output neurons
+    /// listed in `fired` (ascending, all of action k's group).
+    fn drive(model: &Model<'_>, k: usize, fired: &[u16]) -> Self::S;
     /// `sum / t` (the mean-membrane readout).
     fn mean(sum: Self::S, t: u8) -> Self::S;
     /// The squashing of the decoder output.
@@ -338,11 +345,11 @@ impl Numeric for F32Path {
             .for_each(|(o, i)| *o = i);
     }
 
-    fn intra_current(intra: &Intra<'_>, plan: &f32, pop: usize, prev: &[u8], k: usize) -> f32 {
+    fn intra_current(intra: &Intra<'_>, plan: &f32, pop: usize, prev: &[f32], k: usize) -> f32 {
         let (g, i) = (k / pop, k % pop);
         let mut a = 0.0f32;
         for j in g * pop..(g + 1) * pop {
-            if prev[j] != 0 {
+            if prev[j] != 0.0 {
                 a += match intra.weights {
                     Weights::F32(w) => w[j * pop + i],
                     Weights::I16 { w, .. } => w[j * pop + i] as f32,
@@ -356,15 +363,12 @@ impl Numeric for F32Path {
         }
     }
 
-    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [f32]) {
-        let pop = model.header.dec_pop as usize;
-        z.fill(0.0);
+    fn drive(model: &Model<'_>, k: usize, fired: &[u16]) -> f32 {
+        let mut z = 0.0f32;
         for &j in fired {
-            z[j as usize / pop] += model.dec_w[j as usize];
+            z += model.dec_w[j as usize];
         }
-        z.iter_mut()
-            .zip(model.dec_b)
-            .for_each(|(z, &b)| *z += b);
+        model.dec_b[k] + z
     }
 
     fn mean(sum: f32, t: u8) -> f32 {
@@ -538,13 +542,13 @@ impl Numeric for FixedPath {
         intra: &Intra<'_>,
         plan: &FixedPlan,
         pop: usize,
-        prev: &[u8],
+        prev: &[Q16],
         k: usize,
     ) -> Q16 {
         let (g, i) = (k / pop, k % pop);
         let mut a = 0i32;
         for j in g * pop..(g + 1) * pop {
-            if prev[j] != 0 {
+            if prev[j] != Q16::ZERO {
                 a += match intra.weights {
                     Weights::I16 { w, .. } => w[j * pop + i] as i32,
                     Weights::I8 { w, .. } => w[j * pop + i] as i32,
@@ -555,16 +559,14 @@ impl Numeric for FixedPath {
         Q16::from_bits(intra.bias_q[k]).add(Q16::from_bits(plan.rescale.apply(a)))
     }
 
-    fn drive(model: &Model<'_>, fired: &[u16], z: &mut [Q16]) {
+    fn drive(model: &Model<'_>, k: usize, fired: &[u16]) -> Q16 {
         let f = model.fixed.as_ref().expect("checked by check_model");
-        let pop = model.header.dec_pop as usize;
-        let mut acc = [0i64; MAX_ACT];
+        let mut acc = 0i64;
         for &j in fired {
-            acc[j as usize / pop] += f.dec_w[j as usize] as i64;
+            acc += f.dec_w[j as usize] as i64;
         }
-        for ((z, a), &b) in z.iter_mut().zip(acc).zip(f.dec_b) {
-            *z = Q16::from_bits((a + b as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32);
-        }
+        let z = (acc + f.dec_b[k] as i64).clamp(i32::MIN as i64, i32::MAX as i64);
+        Q16::from_bits(z as i32)
     }
 
     fn mean(sum: Q16, t: u8) -> Q16 {
@@ -684,10 +686,6 @@ pub struct Workspace<N: Numeric, const STATE: usize, const WIDTH: usize> {
     spikes: [[u16; WIDTH]; 2],
     flags: [u8; WIDTH],
     counts: [u8; WIDTH],
-    /// Output spikes of the previous timestep, as flags (intra-layer connections).
-    prev: [u8; WIDTH],
-    /// The membrane decoder's integrators.
-    readout: [Readout<N::S>; MAX_ACT],
 }
 
 impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WIDTH> {
@@ -699,8 +697,6 @@ impl<N: Numeric, const STATE: usize, const WIDTH: usize> Workspace<N, STATE, WID
             spikes: [[0; WIDTH]; 2],
             flags: [0; WIDTH],
             counts: [0; WIDTH],
-            prev: [0; WIDTH],
-            readout: [Readout::new(); MAX_ACT],
         }
     }
 
@@ -786,8 +782,29 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
         action: &mut [N::S],
         counters: &mut Counters,
     ) -> Result<(), InferError> {
+        if self.model.arch.is_popsan() {
+            self.infer_with::<false, STATE, WIDTH>(ws, obs, action, counters)
+        } else {
+            self.infer_with::<true, STATE, WIDTH>(ws, obs, action, counters)
+        }
+    }
+
+    /// [`Actor::infer`] compiled for the PopSAN architecture only (`GENERAL = false`: spike
+    /// encoder, rate decoder, no intra-layer connections; other models are refused with
+    /// [`InferError::ArchitectureNotBuilt`]) or for every architecture. A firmware that embeds
+    /// one model instantiates only the variant it runs, so it carries none of the others' code.
+    pub fn infer_with<const GENERAL: bool, const STATE: usize, const WIDTH: usize>(
+        &self,
+        ws: &mut Workspace<N, STATE, WIDTH>,
+        obs: &[N::S],
+        action: &mut [N::S],
+        counters: &mut Counters,
+    ) -> Result<(), InferError> {
         let m = self.model;
         let h = &m.header;
+        if !GENERAL && !m.arch.is_popsan() {
+            return Err(InferError::ArchitectureNotBuilt);
+        }
         if obs.len() != h.obs_dim as usize {
             return Err(InferError::ObservationLength {
                 expected: h.obs_dim as usize,
@@ -810,7 +827,10 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
 
         let n_enc = m.encoder_neurons();
         let n_layers = m.layers.len();
-        let current_encoder = m.arch.encoder == Encoder::Current;
+        // Constant false in the PopSAN-only build, which drops every branch they guard.
+        let current_encoder = GENERAL && m.arch.encoder == Encoder::Current;
+        let intra = if GENERAL { m.intra.as_ref() } else { None };
+        let membrane = GENERAL && m.arch.decoder.is_membrane();
         *counters = Counters {
             populations: n_layers + 1,
             timesteps: h.timesteps as u32,
@@ -829,18 +849,13 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
             spikes,
             flags,
             counts,
-            prev,
-            readout,
         } = ws;
         state[..m.state_words()].fill(N::S::ZERO);
         let n_out = h.output_neurons();
         let pop = h.dec_pop as usize;
         let act = h.act_dim as usize;
         counts[..n_out].fill(0);
-        let prev = &mut prev[..n_out];
-        prev.fill(0);
-        let readout = &mut readout[..act];
-        readout.fill(Readout::new());
+        // The layout of `model::state_words`.
         let (enc_v, rest) = state.split_at_mut(n_enc);
         let (enc_a, rest) = rest.split_at_mut(n_enc);
         let first_cache = if current_encoder {
@@ -848,12 +863,17 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
         } else {
             0
         };
-        let (first, neuron_state) = rest.split_at_mut(first_cache);
+        let (first, rest) = rest.split_at_mut(first_cache);
+        let words = h.neuron.kind.state_words();
+        let neuron_words: usize = m.layers.iter().map(|l| l.outputs).sum::<usize>() * words;
+        let (neuron_state, rest) = rest.split_at_mut(neuron_words);
+        let (prev, readout) = rest.split_at_mut(if intra.is_some() { n_out } else { 0 });
+        let readout = &mut readout[..if membrane { 4 * act } else { 0 }];
         N::stimulate(m, obs, enc_a);
         if current_encoder {
             N::analog_currents(&m.layers[0], &self.plans[0], enc_a, acc, first);
         }
-        let words = h.neuron.kind.state_words();
+        let spiked = N::constant(1.0);
 
         let [cur, nxt] = spikes;
         let (mut cur, mut nxt) = (&mut cur[..], &mut nxt[..]);
@@ -894,8 +914,8 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                         }
                     }
                     let input = N::currents(layer, plan, acc);
-                    match (&m.intra, last) {
-                        (Some(intra), true) => {
+                    match intra {
+                        Some(intra) if last => {
                             counters.sops += (n_prev * pop) as u64;
                             let (ip, prev) = (&self.intra_plan, &*prev);
                             let input = input
@@ -913,18 +933,29 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                         counts[k as usize] += 1;
                     }
                     counters.sops += n_fired as u64;
-                    if m.intra.is_some() {
-                        prev.fill(0);
+                    if intra.is_some() {
+                        prev.fill(N::S::ZERO);
                         for &k in fired {
-                            prev[k as usize] = 1;
+                            prev[k as usize] = spiked;
                         }
                         n_prev = n_fired;
                     }
-                    if m.arch.decoder.is_membrane() {
-                        let mut z = [N::S::ZERO; MAX_ACT];
-                        N::drive(m, fired, &mut z[..act]);
-                        for (r, &z) in readout.iter_mut().zip(&z[..act]) {
-                            r.step(self.mem_decay, z, t == 0);
+                    if membrane {
+                        // `fired` is ascending, so each action's neurons are one run of it.
+                        let mut rest = fired;
+                        for (k, words) in readout.chunks_exact_mut(4).enumerate() {
+                            let end = (k + 1) * pop;
+                            let split = rest.iter().position(|&j| j as usize >= end);
+                            let (group, tail) = rest.split_at(split.unwrap_or(rest.len()));
+                            rest = tail;
+                            let mut r = Readout {
+                                m: words[0],
+                                sum: words[1],
+                                max: words[2],
+                                min: words[3],
+                            };
+                            r.step(self.mem_decay, N::drive(m, k, group), t == 0);
+                            words.copy_from_slice(&[r.m, r.sum, r.max, r.min]);
                         }
                     }
                 }
@@ -932,19 +963,24 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                 n_in = n_fired;
             }
         }
-        let read = |r: &Readout<N::S>| match m.arch.decoder {
-            Decoder::Rate | Decoder::LastMem => r.m,
-            Decoder::MeanMem => N::mean(r.sum, h.timesteps),
-            Decoder::MaxMem => r.extreme(),
-        };
-        match m.arch.decoder {
-            Decoder::Rate => N::decode(m, &counts[..n_out], &self.bounds, action),
-            _ => {
-                for (k, (a, r)) in action.iter_mut().zip(readout.iter()).enumerate() {
-                    let (c, half) = (self.bounds.centre[k], self.bounds.half[k]);
-                    *a = c.add(half.mul(N::tanh(read(r))));
-                }
+        if membrane {
+            for (k, (a, w)) in action.iter_mut().zip(readout.chunks_exact(4)).enumerate() {
+                let r = Readout {
+                    m: w[0],
+                    sum: w[1],
+                    max: w[2],
+                    min: w[3],
+                };
+                let v = match m.arch.decoder {
+                    Decoder::Rate | Decoder::LastMem => r.m,
+                    Decoder::MeanMem => N::mean(r.sum, h.timesteps),
+                    Decoder::MaxMem => r.extreme(),
+                };
+                let (c, half) = (self.bounds.centre[k], self.bounds.half[k]);
+                *a = c.add(half.mul(N::tanh(v)));
             }
+        } else {
+            N::decode(m, &counts[..n_out], &self.bounds, action);
         }
         Ok(())
     }

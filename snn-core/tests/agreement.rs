@@ -272,3 +272,45 @@ fn event_and_dense_kernels_give_identical_results() {
         }
     }
 }
+
+#[test]
+fn the_popsan_only_build_refuses_other_architectures_and_the_general_one_agrees() {
+    let spec = random_spec(4, NeuronKind::Lif, 11, 3, &[64, 64], 2.0);
+    let ilc = with_architecture(
+        spec.clone(),
+        Architecture {
+            decoder: Decoder::LastMem,
+            intra: true,
+            ..Architecture::POPSAN
+        },
+        5,
+    );
+    let mut ws = Box::new(Workspace::<FixedPath, STATE, WIDTH>::new());
+    let obs = vec![Q16::from_num(0.3); 11];
+    let (mut a, mut b) = ([Q16::ZERO; 3], [Q16::ZERO; 3]);
+    let (mut ca, mut cb) = (Counters::default(), Counters::default());
+    let buf = AlignedBuf::new(&ilc.to_bytes(WeightFormat::I16).unwrap());
+    let m = buf.model().unwrap();
+    let actor = FixedActor::new(&m).unwrap();
+    assert_eq!(
+        actor.infer_with::<false, STATE, WIDTH>(&mut ws, &obs, &mut a, &mut ca),
+        Err(snn_core::InferError::ArchitectureNotBuilt)
+    );
+    let buf = AlignedBuf::new(&spec.to_bytes(WeightFormat::I16).unwrap());
+    let m = buf.model().unwrap();
+    let actor = FixedActor::new(&m).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    for _ in 0..20 {
+        let obs: Vec<Q16> = random_obs(&mut rng, 11)
+            .iter()
+            .map(|&x| Q16::from_num(x))
+            .collect();
+        actor
+            .infer_with::<false, STATE, WIDTH>(&mut ws, &obs, &mut a, &mut ca)
+            .unwrap();
+        actor
+            .infer_with::<true, STATE, WIDTH>(&mut ws, &obs, &mut b, &mut cb)
+            .unwrap();
+        assert_eq!((a, ca), (b, cb));
+    }
+}

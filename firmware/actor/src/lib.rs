@@ -98,5 +98,8 @@ pub fn infer(
     action: &mut [Q16],
     counters: &mut Counters,
 ) -> Result<(), InferError> {
+    #[cfg(feature = "embedded-only")]
+    return actor.infer_with::<{ dims::GENERAL }, STATE, WIDTH>(ws, obs, action, counters);
+    #[cfg(not(feature = "embedded-only"))]
     actor.infer(ws, obs, action, counters)
 }
