@@ -73,7 +73,7 @@ fn the_shipped_plans_parse() {
         "plans/ holds the paper's, this machine's and the smoke plan"
     );
     let paper = Plan::load(&dir.join("paper-table1.toml")).unwrap();
-    assert_eq!(paper.runs.len(), 5 * 8 * 5);
+    assert_eq!(paper.runs.len(), 5 * 10 * 5);
 }
 
 /// The error for `text` with line `line` replaced by `with`.
