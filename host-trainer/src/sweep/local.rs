@@ -1,8 +1,9 @@
 //! The local executor: a plan's runs as child processes, J at a time, each with T threads.
 //!
-//! Every child is `host-trainer sweep run-one PLAN --index I`, so a crash, a Ctrl-C or a reboot
-//! loses at most what the runs had not checkpointed: the same command again skips finished runs
-//! and resumes the others.
+//! Every child is `host-trainer sweep run-one PLAN --index I --plan-hash H`, so a crash, a Ctrl-C
+//! or a reboot loses at most what the runs had not checkpointed: the same command again skips
+//! finished runs and resumes the others. The hash makes a child refuse a plan edited since the
+//! sweep started, whose index I may name another run.
 
 use super::plan::Plan;
 use super::runner::{EXIT_BUSY, EXIT_REQUEUE, is_done};
@@ -85,6 +86,8 @@ pub fn run_local(
                 .args(["sweep", "run-one"])
                 .arg(plan_path)
                 .args(["--index", &i.to_string(), "--threads", &threads.to_string()])
+                // A plan edited while the sweep runs could give index i to another run.
+                .args(["--plan-hash", &plan.hash])
                 .stdout(Stdio::from(log.try_clone()?))
                 .stderr(Stdio::from(log))
                 .spawn()
