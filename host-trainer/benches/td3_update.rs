@@ -9,11 +9,12 @@ mod machine;
 
 use host_trainer::nn::{GemmEngine, MlpActor, PROXY_HIDDEN, TD3_HIDDEN, TanhScale, TwinCritic};
 use host_trainer::replay_buffer::ReplayBuffer;
-use host_trainer::spiking::{SpikeProducts, SpikingActor, SpikingConfig};
+use host_trainer::spiking::{IntraConnections, SpikeProducts, SpikingActor, SpikingConfig};
 use host_trainer::td3::{Actor, Hyper, Proxy, ProxyLoss, Target, Td3, Td3Config};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use snn_core::NeuronKind;
+use snn_core::neuron::DnThetaUSign;
+use snn_core::{Decoder, Encoder, NeuronKind};
 use std::time::Instant;
 
 const N: usize = 256;
@@ -73,7 +74,12 @@ fn learner<A: Actor>(
 }
 
 /// One table row: time, dense-equivalent GFLOP and the rate they imply.
+/// One table row; `flops` NaN (not counted, e.g. for the baselines' presets) prints as –.
 fn report(shape: &str, method: &str, ms: f64, flops: f64) {
+    if flops.is_nan() {
+        println!("| {shape} | {method} | {ms:.2} | – | – |");
+        return;
+    }
     println!(
         "| {shape} | {method} | {ms:.2} | {:.3} | {:.1} |",
         flops / 1e9,
@@ -117,11 +123,11 @@ fn main() {
         let critic = || {
             TwinCritic::new(obs, act, &TD3_HIDDEN, N, &mut ChaCha8Rng::seed_from_u64(1)).unwrap()
         };
-        let snn = || {
+        let snn_of = |config: SpikingConfig| {
             let mut a = SpikingActor::new(
                 obs,
                 bounds.clone(),
-                SpikingConfig::reference(NeuronKind::Lif),
+                config,
                 N,
                 &mut ChaCha8Rng::seed_from_u64(2),
             )
@@ -139,6 +145,7 @@ fn main() {
             a.set_spike_products(kernel);
             a
         };
+        let snn = || snn_of(SpikingConfig::reference(NeuronKind::Lif));
         // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
         // critic forward; actor and proxy as below; the actor step counts half (d = 2).
         let critic_sizes = [obs + act, 256, 256, 1];
@@ -200,6 +207,44 @@ fn main() {
                 + critic_f
                 + 0.5 * (3.0 * mlp_flops(&ann_sizes, N) + 3.0 * mlp_flops(&critic_sizes, N));
             report(name, "ANN TD3", ms, flops);
+        }
+        // The published baselines' presets, Polyak (their own) and proxy target (K = 3).
+        let mdc = SpikingConfig {
+            neuron: snn_core::NeuronParams {
+                dn_theta_u_sign: DnThetaUSign::Minus,
+                ..snn_core::NeuronParams::reference(NeuronKind::Dn)
+            },
+            encoder: Encoder::Current,
+            ..SpikingConfig::reference(NeuronKind::Dn)
+        };
+        let ilc = SpikingConfig {
+            decoder: Decoder::LastMem,
+            intra: IntraConnections::Full,
+            ..SpikingConfig::reference(NeuronKind::Clif)
+        };
+        for (preset, config) in [("MDC-SAN", mdc), ("ILC-SAN", ilc)] {
+            let target = Target::Polyak(snn_of(config.clone()));
+            let mut td3 = learner(
+                snn_of(config.clone()),
+                critic(),
+                target,
+                (&low, &high),
+                threads,
+            );
+            let ms = median_ms(&mut td3, &rb, &mut rng, 20);
+            report(name, &format!("{preset}, Polyak"), ms, f64::NAN);
+            let proxy = MlpActor::new(
+                obs,
+                &PROXY_HIDDEN,
+                bounds.clone(),
+                N,
+                &mut ChaCha8Rng::seed_from_u64(3),
+            )
+            .unwrap();
+            let target = Target::Proxy(Box::new(Proxy::new(proxy, 3e-3, 3, ProxyLoss::Mean)));
+            let mut td3 = learner(snn_of(config), critic(), target, (&low, &high), threads);
+            let ms = median_ms(&mut td3, &rb, &mut rng, 20);
+            report(name, &format!("PT-{preset} K=3"), ms, f64::NAN);
         }
     }
 }
