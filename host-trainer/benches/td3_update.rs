@@ -146,6 +146,17 @@ fn main() {
             a
         };
         let snn = || snn_of(SpikingConfig::reference(NeuronKind::Lif));
+        let proxy = |lr: f32, k: usize| {
+            let net = MlpActor::new(
+                obs,
+                &PROXY_HIDDEN,
+                bounds.clone(),
+                N,
+                &mut ChaCha8Rng::seed_from_u64(3),
+            )
+            .unwrap();
+            Target::Proxy(Box::new(Proxy::new(net, lr, k, ProxyLoss::Mean)))
+        };
         // FLOPs per update (matrix products only): critic fwd+bwd for two nets and the target
         // critic forward; actor and proxy as below; the actor step counts half (d = 2).
         let critic_sizes = [obs + act, 256, 256, 1];
@@ -160,15 +171,7 @@ fn main() {
         let proxy_step = 3.0 * mlp_flops(&proxy_sizes, N);
         let ann_sizes = [obs, 256, 256, act];
         for k in [3usize, 1] {
-            let proxy = MlpActor::new(
-                obs,
-                &PROXY_HIDDEN,
-                bounds.clone(),
-                N,
-                &mut ChaCha8Rng::seed_from_u64(3),
-            )
-            .unwrap();
-            let target = Target::Proxy(Box::new(Proxy::new(proxy, 1e-3, k, ProxyLoss::Mean)));
+            let target = proxy(1e-3, k);
             let mut td3 = learner(snn(), critic(), target, (&low, &high), threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             let flops = k as f64 * (snn_fwd + proxy_step)
@@ -233,15 +236,7 @@ fn main() {
             );
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             report(name, &format!("{preset}, Polyak"), ms, f64::NAN);
-            let proxy = MlpActor::new(
-                obs,
-                &PROXY_HIDDEN,
-                bounds.clone(),
-                N,
-                &mut ChaCha8Rng::seed_from_u64(3),
-            )
-            .unwrap();
-            let target = Target::Proxy(Box::new(Proxy::new(proxy, 3e-3, 3, ProxyLoss::Mean)));
+            let target = proxy(3e-3, 3);
             let mut td3 = learner(snn_of(config), critic(), target, (&low, &high), threads);
             let ms = median_ms(&mut td3, &rb, &mut rng, 20);
             report(name, &format!("PT-{preset} K=3"), ms, f64::NAN);

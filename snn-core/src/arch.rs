@@ -130,15 +130,30 @@ impl<S: Scalar> Readout<S> {
         }
     }
 
-    /// The value [`Decoder::MaxMem`] reads: the extreme of larger magnitude, the maximum on a tie.
+    /// Which value `decoder` reads: for [`Decoder::MaxMem`] the extreme of larger magnitude,
+    /// the maximum on a tie.
     #[inline(always)]
-    pub fn extreme(&self) -> S {
-        if self.max >= S::ZERO.sub(self.min) {
-            self.max
-        } else {
-            self.min
+    pub fn reading(&self, decoder: Decoder) -> Reading {
+        match decoder {
+            Decoder::Rate | Decoder::LastMem => Reading::Last,
+            Decoder::MeanMem => Reading::Mean,
+            Decoder::MaxMem if self.max >= S::ZERO.sub(self.min) => Reading::Max,
+            Decoder::MaxMem => Reading::Min,
         }
     }
+}
+
+/// The integrator value a membrane decoder reads (the mean's division is the numeric path's).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reading {
+    /// m_T.
+    Last,
+    /// Σ_t m_t / T.
+    Mean,
+    /// max_t m_t.
+    Max,
+    /// min_t m_t.
+    Min,
 }
 
 impl<S: Scalar> Default for Readout<S> {
@@ -161,11 +176,11 @@ mod tests {
         assert_eq!(r.m, -1.25);
         assert_eq!(r.sum, -2.25);
         assert_eq!((r.max, r.min), (0.5, -1.5));
-        assert_eq!(r.extreme(), -1.5);
+        assert_eq!(r.reading(Decoder::MaxMem), Reading::Min);
         let mut leaky = Readout::<f32>::new();
         leaky.step(0.5, 1.0, true);
         leaky.step(0.5, 1.0, false);
         assert_eq!(leaky.m, 1.5);
-        assert_eq!(leaky.extreme(), 1.5);
+        assert_eq!(leaky.reading(Decoder::MaxMem), Reading::Max);
     }
 }

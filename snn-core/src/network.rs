@@ -9,7 +9,7 @@
 //! action group's spikes of the previous timestep; a membrane decoder integrates
 //! `Σ_j w_kj·S_kj,t + b_k` per action after every timestep and reads the integrator at the end.
 
-use crate::arch::{Decoder, Encoder, Readout};
+use crate::arch::{Encoder, Reading, Readout};
 use crate::encoder::{squash_f32, squash_q16, stimulation_f32, stimulation_q16};
 use crate::fixmath::tanh_q16;
 use crate::model::{Intra, Layer, MAX_ACT, MAX_LAYERS, Model, Weights};
@@ -971,10 +971,11 @@ impl<'m, 'b, N: Numeric> Actor<'m, 'b, N> {
                     max: w[2],
                     min: w[3],
                 };
-                let v = match m.arch.decoder {
-                    Decoder::Rate | Decoder::LastMem => r.m,
-                    Decoder::MeanMem => N::mean(r.sum, h.timesteps),
-                    Decoder::MaxMem => r.extreme(),
+                let v = match r.reading(m.arch.decoder) {
+                    Reading::Last => r.m,
+                    Reading::Mean => N::mean(r.sum, h.timesteps),
+                    Reading::Max => r.max,
+                    Reading::Min => r.min,
                 };
                 let (c, half) = (self.bounds.centre[k], self.bounds.half[k]);
                 *a = c.add(half.mul(N::tanh(v)));

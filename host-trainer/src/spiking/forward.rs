@@ -6,7 +6,7 @@ use super::SpikingActor;
 use crate::nn::Gemm;
 use crate::nn::parallel::{on_halves, par_rows, split_rows, split_rows_mut};
 use crate::nn::spike_products::{spike_forward, transpose};
-use snn_core::arch::Readout;
+use snn_core::arch::{Reading, Readout};
 use snn_core::encoder::{squash_f32, stimulation_f32};
 use snn_core::neuron::{Dynamics, NeuronKind, encoder_step};
 use snn_core::{Decoder, Encoder};
@@ -175,19 +175,25 @@ impl SpikingActor {
                         t_min = t;
                     }
                 }
-                let (v, pick) = match self.config.decoder {
-                    Decoder::Rate | Decoder::LastMem => (r.m, t_steps - 1),
-                    Decoder::MeanMem => (r.sum / t_steps as f32, 0),
-                    Decoder::MaxMem if r.extreme() == r.max => (r.max, t_max),
-                    Decoder::MaxMem => (r.min, t_min),
+                let (v, pick) = match r.reading(self.config.decoder) {
+                    Reading::Last => (r.m, t_steps - 1),
+                    Reading::Mean => (r.sum / t_steps as f32, 0),
+                    Reading::Max => (r.max, t_max),
+                    Reading::Min => (r.min, t_min),
                 };
                 self.z[b * act + k] = v;
                 tr.mem_pick[b * act + k] = pick;
             }
         }
+        self.head_forward(rows)
+    }
+
+    /// The tanh head on the decoder outputs `z`, recording tanh(z) in the trace.
+    fn head_forward(&mut self, rows: usize) -> &[f32] {
+        let act = self.act_dim;
         let (z, tz, a) = (
             &self.z[..rows * act],
-            &mut tr.tanh_z[..rows * act],
+            &mut self.trace.tanh_z[..rows * act],
             &mut self.action[..rows * act],
         );
         self.head.forward(z, tz, a);
@@ -227,13 +233,7 @@ impl SpikingActor {
                 *zk = z + bk;
             }
         }
-        let (z, tz, a) = (
-            &self.z[..rows * act],
-            &mut tr.tanh_z[..rows * act],
-            &mut self.action[..rows * act],
-        );
-        self.head.forward(z, tz, a);
-        &self.action[..rows * act]
+        self.head_forward(rows)
     }
 }
 
@@ -263,16 +263,18 @@ struct IntraIn<'a> {
 
 impl IntraIn<'_> {
     /// `input[e] = cur[e] + (b_k + Σ_j w_jk)` over the neurons j of k's group that spiked in
-    /// `prev` (rows of `n` neurons), in snn-core's order.
-    fn add(&self, cur: &[f32], prev: &[f32], input: &mut [f32]) {
+    /// `prev` (rows of `n` neurons; none before the first timestep), in snn-core's order.
+    fn add(&self, cur: &[f32], prev: Option<&[f32]>, input: &mut [f32]) {
         let pop = self.pop;
         for (e, (o, &c)) in input.iter_mut().zip(cur).enumerate() {
             let (row, k) = (e / self.n * self.n, e % self.n);
             let (g, i) = (k / pop, k % pop);
             let mut a = 0.0f32;
-            for j in g * pop..(g + 1) * pop {
-                if prev[row + j] != 0.0 {
-                    a += self.w[j * pop + i];
+            if let Some(prev) = prev {
+                for j in g * pop..(g + 1) * pop {
+                    if prev[row + j] != 0.0 {
+                        a += self.w[j * pop + i];
+                    }
                 }
             }
             *o = c + (self.b[k] + a);
@@ -352,12 +354,8 @@ impl NeuronRange<'_> {
         for (t, &cur) in cur.iter().enumerate() {
             let cur: &[f32] = match &intra {
                 // At t = 0 no output neuron has spiked yet: only the bias acts.
-                Some(ic) if t == 0 => {
-                    ic.add(cur, &vec![0.0; cur.len()], &mut with_intra);
-                    &with_intra
-                }
                 Some(ic) => {
-                    ic.add(cur, &s[t - 1][..], &mut with_intra);
+                    ic.add(cur, (t > 0).then(|| &s[t - 1][..]), &mut with_intra);
                     &with_intra
                 }
                 None => cur,
