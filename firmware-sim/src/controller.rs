@@ -97,8 +97,11 @@ pub trait Controller {
     fn status(&mut self) -> Result<Status, ControllerError>;
     /// Replaces the model; a model the controller refuses leaves it faulted (firmware semantics).
     fn load_model(&mut self, bytes: &[u8]) -> Result<Status, ControllerError>;
-    /// One control step with the event-driven kernel.
-    fn sense(&mut self, obs: &Observation) -> Result<Inference, ControllerError>;
+    /// Starts an episode at the plant's sequence number `seq` (a command history starts neutral).
+    fn reset(&mut self, seq: u16) -> Result<Status, ControllerError>;
+    /// One control step with the event-driven kernel on sensor frame `seq` (the plant numbers
+    /// its periods consecutively, so a gap tells the controller how many frames never came).
+    fn sense(&mut self, seq: u16, obs: &Observation) -> Result<Inference, ControllerError>;
     /// One measured inference with a chosen kernel, including the output spike counts.
     fn bench(
         &mut self,

@@ -95,13 +95,17 @@ pub fn peak_stack(config: &QemuConfig) -> Result<u64, ControllerError> {
         mcu.bench(&obs, kernel)?;
     }
     let q16 = heapless::Vec::from_slice(&obs).map_err(|_| ControllerError::TooLarge("obs"))?;
-    mcu.sense(&Observation::Q16(q16))?;
+    mcu.reset(1)?;
+    mcu.sense(2, &Observation::Q16(q16))?;
     let counts = obs.iter().map(|&b| (2048 + (b >> 10)) as u16);
-    mcu.sense(&Observation::Adc {
-        bits: 12,
-        full_scale: 10 << 16,
-        counts: counts.collect(),
-    })?;
+    mcu.sense(
+        3,
+        &Observation::Adc {
+            bits: 12,
+            full_scale: 10 << 16,
+            counts: counts.collect(),
+        },
+    )?;
     // Refusals are the expected answers here; only a dead link is an error.
     let refused = |r: Result<_, ControllerError>| match r {
         Err(ControllerError::Rejected { .. } | ControllerError::Firmware(_)) | Ok(_) => Ok(()),

@@ -2,20 +2,23 @@
 //!
 //! Every control period (the env's `dt`) the plant samples the observation through the
 //! [`Adc`], sends a `Sense` frame over the byte link and applies the command of the `Actuate`
-//! frame it gets back through the [`Pwm`] stage. Faults ([`Faults`]) act on the sensor value and
-//! on the request frame; a step without a valid reply (dropped or rejected frame) holds the last
-//! command. With latency `L` the command computed from observation `k` is applied at step
-//! `k + L`; until the first command arrives the plant applies the neutral command.
+//! frame it gets back through the [`Pwm`] stage. The loop's conditions are
+//! [`loop_conditions::PlantLoop`]'s, the same the trainer trains under: faults act on the sensor
+//! value and on the request frame; a step without a valid reply (dropped or rejected frame)
+//! holds the last command; with latency `L` the command computed from observation `k` is applied
+//! at step `k + L`; until the first command arrives the plant applies the neutral command. Each
+//! episode starts with a `Reset` request, so a controller with a command history starts it
+//! neutral, as in training.
 
 use crate::controller::{Controller, ControllerError, Cost};
-use crate::faults::{FaultConfig, Faults, WireFate, corrupt};
 use crate::footprint::FootprintError;
-use crate::plant::{Adc, Pwm};
 use crate::qemu::QemuMcu;
 use hil_link::{Activity, Actuation, MAX_FRAME, MAX_RAW, REJECTED_SEQ, Request, Response};
+use loop_conditions::{
+    Adc, ConditionsError, FaultConfig, LoopConditions, PlantLoop, Pwm, WireFate, corrupt,
+};
 use mujoco_tasks::{Env, EnvError};
 use snn_core::{InferError, ModelError};
-use std::collections::VecDeque;
 use std::path::PathBuf;
 
 /// Why a hardware-in-the-loop run failed.
@@ -52,6 +55,9 @@ pub enum HilError {
     /// A run parameter is invalid or the model does not fit the task.
     #[error("{0}")]
     Config(String),
+    /// A loop condition is invalid.
+    #[error("{0}")]
+    Conditions(#[from] ConditionsError),
     /// The task asked for is not the one the model records it was trained on.
     #[error(
         "{} was trained on {recorded}, not {requested} (allow_env_mismatch, \
@@ -156,7 +162,7 @@ impl<C: Controller> Link for InProcessLink<C> {
                     },
                 )
             }
-            Ok((seq, Request::Sense(obs))) => match self.controller.sense(&obs) {
+            Ok((seq, Request::Sense(obs))) => match self.controller.sense(seq, &obs) {
                 Ok(inf) => {
                     if let Cost::HostNanos(n) = inf.cost {
                         host_nanos = Some(n);
@@ -174,6 +180,14 @@ impl<C: Controller> Link for InProcessLink<C> {
                 Err(ControllerError::Firmware(e)) => (seq, Response::Error(e)),
                 Err(e) => return Err(e),
             },
+            Ok((seq, Request::Reset)) => match self.controller.reset(seq) {
+                Ok(mut s) => {
+                    s.rejected_frames = self.rejected;
+                    (seq, Response::Status(s))
+                }
+                Err(ControllerError::Firmware(e)) => (seq, Response::Error(e)),
+                Err(e) => return Err(e),
+            },
             Ok((seq, Request::Status)) => match self.controller.status() {
                 Ok(mut s) => {
                     s.rejected_frames = self.rejected;
@@ -184,7 +198,7 @@ impl<C: Controller> Link for InProcessLink<C> {
             },
             Ok(_) => {
                 return Err(ControllerError::Unexpected(
-                    "a request the in-process link does not serve (Status and Sense only)",
+                    "a request the in-process link does not serve (Status, Reset and Sense only)",
                 ));
             }
         };
@@ -211,6 +225,17 @@ pub struct HilConfig {
     pub latency: usize,
     /// Injected faults.
     pub faults: FaultConfig,
+}
+
+impl HilConfig {
+    /// The loop conditions beyond the converters.
+    pub fn conditions(&self) -> LoopConditions {
+        LoopConditions {
+            latency: self.latency,
+            faults: self.faults,
+            ..LoopConditions::default()
+        }
+    }
 }
 
 /// One control period as the plant saw it.
@@ -265,12 +290,33 @@ pub struct Hil {
 impl Hil {
     /// A loop over `link` with `config`.
     pub fn new(link: Box<dyn Link>, config: HilConfig) -> Result<Self, HilError> {
-        config.faults.validate()?;
+        config.conditions().validate()?;
         Ok(Hil {
             link,
             config,
             seq: 0,
         })
+    }
+
+    /// Replaces the converters, latency and faults for the episodes that follow.
+    pub fn set_config(&mut self, config: HilConfig) -> Result<(), HilError> {
+        config.conditions().validate()?;
+        self.config = config;
+        Ok(())
+    }
+
+    /// Sends one request without faults (control-plane messages are not subject to them).
+    fn send(
+        &mut self,
+        frame: &mut Vec<u8>,
+        seq: u16,
+        req: &Request<'_>,
+    ) -> Result<Reply, HilError> {
+        frame.resize(MAX_FRAME, 0);
+        let n = hil_link::encode(seq, req, frame)
+            .map_err(|e| HilError::Controller(ControllerError::Frame(e)))?;
+        frame.truncate(n);
+        Ok(self.link.exchange(frame)?)
     }
 
     fn next_seq(&mut self) -> u16 {
@@ -298,29 +344,35 @@ impl Hil {
             )));
         }
         let act_dim = env.action_dim();
-        let mut faults = Faults::new(self.config.faults, seed)?;
+        let mut plant = PlantLoop::with(
+            self.config.adc.clone(),
+            self.config.pwm.clone(),
+            &self.config.conditions(),
+            seed,
+        )?;
         let mut ep = Episode::default();
-        let mut obs = env.reset(Some(seed));
-        let mut held = self.config.pwm.neutral();
-        let mut in_flight: VecDeque<(usize, Vec<f32>)> = VecDeque::new();
         let mut frame = vec![0u8; MAX_FRAME];
+        let seq = self.next_seq();
+        match self.send(&mut frame, seq, &Request::Reset)?.response {
+            Response::Status(_) => {}
+            Response::Error(e) => return Err(ControllerError::Firmware(e).into()),
+            _ => return Err(HilError::Protocol("Reset not answered by Status")),
+        }
+        let mut obs = env.reset(Some(seed));
         loop {
-            let k = ep.steps;
-            faults.perturb(&mut obs);
-            let sensed = self.config.adc.sample(&obs)?;
+            let sensed = plant.sense(&obs)?;
             let seq = self.next_seq();
             frame.resize(MAX_FRAME, 0);
-            let n = hil_link::encode(seq, &Request::Sense(sensed), &mut frame)
+            let n = hil_link::encode(seq, &Request::Sense(sensed.frame), &mut frame)
                 .map_err(|e| HilError::Controller(ControllerError::Frame(e)))?;
             frame.truncate(n);
             ep.tx_bytes += n as u64;
-            let fate = faults.fate(n);
-            let computed = if fate == WireFate::Dropped {
+            let computed = if sensed.fate == WireFate::Dropped {
                 ep.dropped += 1;
                 None
             } else {
-                if let WireFate::Corrupted { index, mask } = fate {
-                    corrupt(&mut frame, index, mask);
+                if let WireFate::Corrupted { draw, mask } = sensed.fate {
+                    corrupt(&mut frame, draw, mask);
                 }
                 let reply = self.link.exchange(&frame)?;
                 ep.rx_bytes += reply.bytes;
@@ -343,7 +395,7 @@ impl Hil {
                         ep.instructions += insns;
                         ep.max_instructions = ep.max_instructions.max(insns);
                         ep.host_nanos += reply.host_nanos.unwrap_or(0);
-                        Some(self.config.pwm.command(&a.action))
+                        Some(plant.pwm().command(&a.action))
                     }
                     Response::Rejected { .. } => {
                         ep.rejected += 1;
@@ -360,16 +412,7 @@ impl Hil {
                     _ => return Err(HilError::Protocol("sensor frame not answered by Actuate")),
                 }
             };
-            if let Some(c) = &computed {
-                in_flight.push_back((k + self.config.latency, c.clone()));
-            }
-            while let Some((due, _)) = in_flight.front()
-                && *due <= k
-            {
-                if let Some((_, c)) = in_flight.pop_front() {
-                    held = c;
-                }
-            }
+            let held = plant.actuate(computed.clone()).to_vec();
             let r = env.step(&held)?;
             ep.ret += r.reward;
             ep.steps += 1;

@@ -2,8 +2,8 @@
 
 use crate::controller::{Controller, ControllerError, Cost, Inference};
 use hil_link::{
-    ControllerWorkspace, FirmwareError, InferFault, MAX_OBS, McuState, ModelFault, Observation,
-    PROTOCOL_VERSION, Propagation, Status,
+    ControlState, ControllerWorkspace, FirmwareError, InferFault, MAX_OBS, McuState, ModelFault,
+    Observation, PROTOCOL_VERSION, Propagation, Status,
 };
 use snn_core::{AlignedBuf, Counters, FixedActor, Q16};
 use std::time::Instant;
@@ -13,17 +13,22 @@ pub struct HostMcu {
     model: AlignedBuf,
     fault: Option<ModelFault>,
     ws: Box<ControllerWorkspace>,
+    control: Option<ControlState>,
 }
 
 impl HostMcu {
     /// A controller running `bytes`; a refused model leaves it faulted, as the firmware does.
     pub fn new(bytes: &[u8]) -> Self {
         let model = AlignedBuf::new(bytes);
-        let fault = hil_link::load_model(model.bytes()).err();
+        let (fault, control) = match hil_link::load_model(model.bytes()) {
+            Ok(m) => (None, Some(ControlState::new(&m))),
+            Err(f) => (Some(f), None),
+        };
         HostMcu {
             model,
             fault,
             ws: Box::new(ControllerWorkspace::new()),
+            control,
         }
     }
 
@@ -65,7 +70,7 @@ impl Controller for HostMcu {
         Ok(Status {
             protocol: PROTOCOL_VERSION,
             state: McuState::Ready,
-            obs_dim: model.header.obs_dim,
+            obs_dim: model.sensor_dim() as u16,
             act_dim: model.header.act_dim,
             model_crc: hil_link::model_crc(bytes),
             model_len: bytes.len() as u32,
@@ -82,11 +87,40 @@ impl Controller for HostMcu {
         self.status()
     }
 
-    fn sense(&mut self, obs: &Observation) -> Result<Inference, ControllerError> {
+    fn reset(&mut self, seq: u16) -> Result<Status, ControllerError> {
+        let status = self.status()?;
+        if let Some(c) = self.control.as_mut() {
+            c.reset(seq);
+        }
+        Ok(status)
+    }
+
+    fn sense(&mut self, seq: u16, obs: &Observation) -> Result<Inference, ControllerError> {
         let mut bits = heapless::Vec::<i32, MAX_OBS>::new();
         obs.to_q16(&mut bits)
             .map_err(|e| ControllerError::Firmware(FirmwareError::Adc(e)))?;
-        let mut inference = self.run(&bits, Propagation::Event)?;
+        let Some(control) = self.control.as_mut() else {
+            return Err(self
+                .status()
+                .err()
+                .unwrap_or(ControllerError::Unexpected("Sense")));
+        };
+        // The firmware's rule, on the same Q15.16 values (hil_link::ControlState).
+        let mut input: Vec<Q16> = bits.iter().map(|&b| Q16::from_bits(b)).collect();
+        input.resize(MAX_OBS, Q16::ZERO);
+        let n = control
+            .input(seq, &mut input, bits.len())
+            .map_err(|f| ControllerError::Firmware(FirmwareError::Infer(f)))?;
+        let input_bits: Vec<i32> = input[..n].iter().map(|q| q.to_bits()).collect();
+        let mut inference = self.run(&input_bits, Propagation::Event)?;
+        if let Some(c) = self.control.as_mut() {
+            let action: Vec<Q16> = inference
+                .action_bits
+                .iter()
+                .map(|&b| Q16::from_bits(b))
+                .collect();
+            c.issued(&action);
+        }
         inference.output_counts.clear();
         Ok(inference)
     }

@@ -5,18 +5,19 @@
 //! to it over the hil-link protocol on two FIFOs. Both answer the same requests with the same
 //! bits; only the cost they report differs (host nanoseconds vs guest instructions).
 //!
-//! [`hil`] closes the loop with the MuJoCo task: ADC and PWM quantisation ([`plant`]), seeded
-//! link and sensor faults ([`faults`]), and the `firmware-sim run` report ([`report`]).
+//! [`hil`] closes the loop with the MuJoCo task under the loop conditions of the
+//! `loop-conditions` crate (ADC and PWM quantisation, latency, seeded link and sensor faults,
+//! the same the trainer trains under), and [`report`] makes the `firmware-sim run` report.
 
 pub mod bench;
 pub mod controller;
-pub mod faults;
 pub mod footprint;
+pub mod heatmap;
 pub mod hil;
 pub mod host;
-pub mod plant;
 pub mod qemu;
 pub mod report;
+pub mod robustness;
 
 pub use controller::{Controller, ControllerError, Cost, Inference};
 pub use hil::{Hil, HilConfig, HilError, InProcessLink, Link};

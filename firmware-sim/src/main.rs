@@ -2,13 +2,14 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::bench::{self, HIDDEN};
-use firmware_sim::faults::FaultConfig;
 use firmware_sim::qemu::QemuConfig;
 use firmware_sim::report::{
     self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, FootprintReport, RunOptions,
 };
+use firmware_sim::robustness;
 use hil_link::Quant;
-use std::path::PathBuf;
+use loop_conditions::FaultConfig;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(about = "Hardware-in-the-loop simulation of the exported spiking actor")]
@@ -45,6 +46,11 @@ enum Cmd {
         #[arg(long)]
         stack: bool,
     },
+    /// The deployed actor's return over a grid of loop conditions, relative to the float actor's
+    /// ideal-loop return on the same seeds: OUT.json and a heatmap OUT.png.
+    ///
+    /// Each axis takes a comma-separated list; the grid is their product.
+    Robustness(RobustnessArgs),
     /// Writes a random Hopper- or Ant-shaped model (the bench's), e.g. to embed with SNN_MODEL.
     RandomModel {
         /// Task shape.
@@ -106,11 +112,60 @@ struct RunArgs {
     #[arg(long, default_value_t = 0.0)]
     corrupt_rate: f64,
     /// Standard deviation of Gaussian sensor noise, in observation units.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, alias = "obs-noise", default_value_t = 0.0)]
     noise: f64,
     /// Also write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct RobustnessArgs {
+    /// The exported model (i16 or i8 weights).
+    #[arg(long)]
+    model: PathBuf,
+    /// Gymnasium task id (default: the task the model records).
+    #[arg(long)]
+    env: Option<String>,
+    /// Run on --env even if the model records that it was trained on another task.
+    #[arg(long)]
+    allow_env_mismatch: bool,
+    /// Controller backend.
+    #[arg(long, value_enum, default_value_t = BackendArg::Host)]
+    backend: BackendArg,
+    /// Episodes per cell (episode e uses seed + e in every cell).
+    #[arg(long, default_value_t = 5)]
+    episodes: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Actuation latencies, control periods.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    latency: Vec<usize>,
+    /// Probabilities of a lost sensor frame.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.05,0.1,0.2")]
+    drop_rate: Vec<f64>,
+    /// Probabilities of a corrupted sensor frame.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    corrupt_rate: Vec<f64>,
+    /// Sensor noise standard deviations (observation units).
+    #[arg(long, alias = "obs-noise", value_delimiter = ',', default_value = "0")]
+    noise: Vec<f64>,
+    /// ADC resolutions in bits (0: unquantised).
+    #[arg(long, value_delimiter = ',', default_value = "12")]
+    obs_bits: Vec<u8>,
+    /// PWM resolutions in bits (0: unquantised).
+    #[arg(long, value_delimiter = ',', default_value = "12")]
+    act_bits: Vec<u8>,
+    /// ADC full scale (±): one value or one per channel (default: firmware-sim run's).
+    #[arg(long, value_delimiter = ',')]
+    obs_range: Option<Vec<f64>>,
+    /// Output prefix: writes OUT.json and OUT.png.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace existing OUT.json / OUT.png.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -234,6 +289,97 @@ fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// Writes `bytes` to `path` through a temporary file in the same folder, so a reader never sees
+/// half a file.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+}
+
+fn robustness(args: RobustnessArgs) -> Result<()> {
+    let json = args.out.with_extension("json");
+    let png = args.out.with_extension("png");
+    for p in [&json, &png] {
+        if p.exists() && !args.force {
+            anyhow::bail!(
+                "{} exists; choose another --out or pass --force to replace it",
+                p.display()
+            );
+        }
+    }
+    let axes = robustness::Axes {
+        latency: args.latency,
+        drop_rate: args.drop_rate,
+        corrupt_rate: args.corrupt_rate,
+        noise: args.noise,
+        obs_bits: args.obs_bits,
+        act_bits: args.act_bits,
+    };
+    let backend = match args.backend {
+        BackendArg::Host => Backend::Host,
+        BackendArg::Qemu => Backend::Qemu,
+    };
+    let opts = RunOptions {
+        episodes: args.episodes,
+        seed: args.seed,
+        obs_range: args.obs_range,
+        env: args.env,
+        allow_env_mismatch: args.allow_env_mismatch,
+        ..RunOptions::new(&args.model, backend)
+    };
+    let r = robustness::run(&opts, &axes, |i, n, c| {
+        eprintln!(
+            "cell {}/{n}: latency {}, drop {}, corrupt {}, noise {}, ADC {}, PWM {}: return {:.1} ({:.1} %)",
+            i + 1,
+            c.cell.latency,
+            c.cell.drop_rate,
+            c.cell.corrupt_rate,
+            c.cell.noise,
+            c.cell.obs_bits,
+            c.cell.act_bits,
+            c.mean,
+            100.0 * c.relative
+        );
+    })?;
+    if let Some(dir) = json.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    write_atomic(&json, serde_json::to_string_pretty(&r)?.as_bytes())?;
+    // The image encoder goes by the extension, so the temporary file ends in .png too.
+    let tmp_png = png.with_extension("tmp.png");
+    firmware_sim::heatmap::draw(&r, &tmp_png)?;
+    std::fs::rename(&tmp_png, &png).with_context(|| format!("renaming to {}", png.display()))?;
+    let (rows, cols, col_name, values) = r.table();
+    println!(
+        "{} on {} ({:?}, {} episodes per cell): float ideal-loop return {:.1}; return relative to it",
+        r.model.display(),
+        r.env,
+        r.backend,
+        r.episodes,
+        r.float_nominal
+    );
+    println!(
+        "| | {} |",
+        cols.iter()
+            .map(|c| format!("{col_name} {c}"))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    println!("|---|{}", "---|".repeat(cols.len()));
+    for (row, vals) in rows.iter().zip(&values) {
+        println!(
+            "| {row} | {} |",
+            vals.iter()
+                .map(|v| format!("{:.1} %", 100.0 * v))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+    }
+    println!("report in {} and {}", json.display(), png.display());
+    Ok(())
+}
+
 fn main() -> Result<()> {
     // Output piped into `head` and the like: end quietly when the reader goes, as Unix tools do,
     // instead of panicking on a failed print.
@@ -241,6 +387,7 @@ fn main() -> Result<()> {
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match Cli::parse().command {
         Cmd::Run(args) => run(args)?,
+        Cmd::Robustness(args) => robustness(args)?,
         Cmd::Bench {
             samples,
             seed,

@@ -423,6 +423,15 @@ impl QemuMcu {
     /// Replies to earlier requests (late answers after a timeout) are skipped and counted.
     pub fn transact(&mut self, request: &Request<'_>) -> Result<Response, ControllerError> {
         let seq = self.next_seq();
+        self.transact_as(seq, request)
+    }
+
+    /// [`QemuMcu::transact`] with the caller's sequence number (a plant numbering its periods).
+    pub fn transact_as(
+        &mut self,
+        seq: u16,
+        request: &Request<'_>,
+    ) -> Result<Response, ControllerError> {
         let mut out = vec![0u8; MAX_FRAME];
         let n = hil_link::encode(seq, request, &mut out)
             .map_err(|_| ControllerError::TooLarge("request frame"))?;
@@ -487,8 +496,15 @@ impl Controller for QemuMcu {
         }
     }
 
-    fn sense(&mut self, obs: &Observation) -> Result<Inference, ControllerError> {
-        match self.transact(&Request::Sense(obs.clone()))? {
+    fn reset(&mut self, seq: u16) -> Result<Status, ControllerError> {
+        match self.transact_as(seq, &Request::Reset)? {
+            Response::Status(s) => Ok(s),
+            _ => Err(ControllerError::Unexpected("Reset")),
+        }
+    }
+
+    fn sense(&mut self, seq: u16, obs: &Observation) -> Result<Inference, ControllerError> {
+        match self.transact_as(seq, &Request::Sense(obs.clone()))? {
             Response::Actuate(a) => Ok(inference(&a.action, &a.activity, Vec::new())),
             _ => Err(ControllerError::Unexpected("Sense")),
         }

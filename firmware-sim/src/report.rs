@@ -5,16 +5,16 @@
 //! so an episode's result does not depend on how many episodes ran before it.
 
 use crate::controller::Controller;
-use crate::faults::FaultConfig;
 use crate::footprint::{FootprintError, footprint};
 use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
 use crate::host::HostMcu;
-use crate::plant::{Adc, Pwm, default_obs_range};
 use crate::qemu::{QemuConfig, QemuMcu};
 use hil_link::F32Workspace;
+use loop_conditions::FaultConfig;
+use loop_conditions::{Adc, LoopConditions, Pwm};
 use mujoco_tasks::{self as env, Env};
 use serde::Serialize;
-use snn_core::{AlignedBuf, Counters, EnergyModel, F32Actor, Model, Provenance};
+use snn_core::{ActionHistory, AlignedBuf, Counters, EnergyModel, F32Actor, Model, Provenance};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -269,7 +269,7 @@ pub struct RunReport {
 }
 
 /// The model file's bytes, validated.
-fn read_model(path: &Path) -> Result<AlignedBuf, HilError> {
+pub fn read_model(path: &Path) -> Result<AlignedBuf, HilError> {
     let bytes = std::fs::read(path).map_err(|source| HilError::ReadModel {
         path: path.to_owned(),
         source,
@@ -308,26 +308,21 @@ pub fn resolve_env(
 }
 
 /// The ADC full scales of `opts` for `env`'s channels: the task default, one value for all, or
-/// one per channel.
+/// one per channel (the rule the trainer's conditions use).
 fn obs_range(opts: &RunOptions, env: &dyn Env) -> Result<Vec<f64>, HilError> {
-    let obs_dim = env.obs_dim();
-    match &opts.obs_range {
-        None => Ok(default_obs_range(env.name(), obs_dim)),
-        Some(r) if r.len() == 1 => Ok(vec![r[0]; obs_dim]),
-        Some(r) if r.len() == obs_dim => Ok(r.clone()),
-        Some(r) => Err(HilError::Config(format!(
-            "--obs-range has {} values; give 1 or {obs_dim}",
-            r.len()
-        ))),
-    }
+    let conditions = LoopConditions {
+        obs_range: opts.obs_range.clone(),
+        ..LoopConditions::default()
+    };
+    Ok(conditions.obs_ranges(env.name(), env.obs_dim())?)
 }
 
 fn check_dims(model: &Model<'_>, env: &dyn Env) -> Result<(), HilError> {
     let h = &model.header;
-    if h.obs_dim as usize != env.obs_dim() || h.act_dim as usize != env.action_dim() {
+    if model.sensor_dim() != env.obs_dim() || h.act_dim as usize != env.action_dim() {
         return Err(HilError::Config(format!(
             "model has {} observations and {} actions, {} has {} and {}",
-            h.obs_dim,
+            model.sensor_dim(),
             h.act_dim,
             env.name(),
             env.obs_dim(),
@@ -337,7 +332,8 @@ fn check_dims(model: &Model<'_>, env: &dyn Env) -> Result<(), HilError> {
     Ok(())
 }
 
-/// The float actor's (return, length) from `env.reset(Some(seed))`, unquantised, no faults.
+/// The float actor's (return, length) from `env.reset(Some(seed))`, unquantised, no faults, no
+/// latency (a model with a command history keeps it, as the controller does).
 ///
 /// It runs in a workspace of a controller's capacities, so a model no controller could run is
 /// refused here too rather than evaluated as if it were deployable.
@@ -350,10 +346,14 @@ pub fn float_episode(
     let mut ws = Box::new(F32Workspace::new());
     let mut counters = Counters::default();
     let mut act = vec![0f32; env.action_dim()];
+    let mut history = ActionHistory::<f32>::for_model(model);
+    let mut input = vec![0f32; model.header.obs_dim as usize];
     let mut obs: Vec<f32> = env.reset(Some(seed)).iter().map(|&x| x as f32).collect();
     let (mut ret, mut steps) = (0.0, 0);
     loop {
-        actor.infer(&mut ws, &obs, &mut act, &mut counters)?;
+        let n = history.input(&obs, &mut input).unwrap_or(0);
+        actor.infer(&mut ws, &input[..n], &mut act, &mut counters)?;
+        history.push(&act);
         let r = env.step(&act)?;
         ret += r.reward;
         steps += 1;

@@ -42,8 +42,13 @@ fn main() {
             ),
             (
                 "OBS",
-                "Observation dimension of the embedded model",
+                "Actor input values of the embedded model (sensor values and command history)",
                 h.obs_dim as usize,
+            ),
+            (
+                "HISTORY",
+                "Command-history values of the embedded model (history × act_dim)",
+                m.control.history as usize * h.act_dim as usize,
             ),
             (
                 "ACT",
@@ -219,6 +224,19 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
         a.intra,
         a.intra_shift
     );
+    let c = &m.control;
+    let control = format!(
+        "snn_core::LoopRecord {{ history: {}, latency: {}, latency_min: {}, obs_bits: {}, \
+         act_bits: {}, noise: {}, drop_rate: {}, corrupt_rate: {} }}",
+        c.history,
+        c.latency,
+        c.latency_min,
+        c.obs_bits,
+        c.act_bits,
+        f(c.noise),
+        f(c.drop_rate),
+        f(c.corrupt_rate)
+    );
     let intra = match &m.intra {
         Some(i) => format!(
             "Some(snn_core::model::Intra {{ weights: {}, bias: {}, bias_q: {} }})",
@@ -234,7 +252,7 @@ fn model_static(m: &snn_core::Model<'_>, file: &[u8]) -> String {
          pub static MODEL: snn_core::Model<'static> = snn_core::Model {{\n    header: {header},\n    \
          enc_mu: {},\n    enc_sigma: {},\n    layers: heapless::Vec::from_array([\n        {layers}\n    ]),\n    \
          dec_w: {},\n    dec_b: {},\n    fixed: {fixed},\n    arch: {arch},\n    intra: {intra},\n    \
-         provenance: {provenance},\n}};\n",
+         control: {control},\n    provenance: {provenance},\n}};\n",
         slice(m.enc_mu),
         slice(m.enc_sigma),
         slice(m.dec_w),

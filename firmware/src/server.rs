@@ -5,15 +5,19 @@
 
 use crate::ticks;
 use crate::transport::Transport;
-use hil_firmware_actor::{ACT, OBS, POPULATIONS, Ws};
+use hil_firmware_actor::{ACT, HISTORY, OBS, POPULATIONS, Ws};
 use hil_link::wire::{ObservationView, Reply, RequestView, Varints, decode_request, encode_reply};
 use hil_link::{
-    FirmwareError, FrameError, FrameReader, InferFault, McuState, ModelFault, PROTOCOL_VERSION,
-    REJECTED_SEQ, Scanned, Status, UploadFault,
+    ControlState, FirmwareError, FrameError, FrameReader, InferFault, McuState, ModelFault,
+    PROTOCOL_VERSION, REJECTED_SEQ, Scanned, Status, UploadFault,
 };
 #[cfg(not(feature = "embedded-only"))]
 use snn_core::crc32;
 use snn_core::{Counters, FixedActor, Model, Propagation, Q16};
+
+/// Whether this build runs models with a command history (an embedded-only build of a model
+/// without one leaves that code out, as it does the architectures its model does not use).
+const KEEPS_HISTORY: bool = HISTORY != 0;
 
 /// Frames in and out over a [`Transport`], counting the ones that were rejected.
 ///
@@ -168,8 +172,9 @@ fn status(
     cap: usize,
 ) -> Status {
     let (obs_dim, act_dim, model_crc, model_len) = match model {
+        // The plant sends the sensor values; the controller appends its command history itself.
         Some((m, bytes)) => (
-            m.header.obs_dim,
+            m.sensor_dim() as u16,
             m.header.act_dim,
             hil_link::model_crc(bytes),
             bytes.len() as u32,
@@ -213,6 +218,7 @@ fn serve<T: Transport, const F: usize, const R: usize>(
         link.send(seq, &Reply::Status(st))?;
     }
     let mut values = [Q16::ZERO; OBS];
+    let mut control = ControlState::<HISTORY, ACT>::new(model);
     let mut inferred;
     loop {
         let Some((seq, req)) = link.recv(scratch)? else {
@@ -225,10 +231,31 @@ fn serve<T: Transport, const F: usize, const R: usize>(
                 Some((model, bytes)),
                 cap,
             )),
+            RequestView::Reset => {
+                if KEEPS_HISTORY {
+                    control.reset(seq);
+                }
+                Reply::Status(status(
+                    link.rejected,
+                    McuState::Ready,
+                    Some((model, bytes)),
+                    cap,
+                ))
+            }
             RequestView::Sense(obs) => {
                 actor = actor.with_kernel(Propagation::Event);
-                inferred =
-                    observation(obs, &mut values).and_then(|n| infer(&actor, ws, &values, n));
+                inferred = observation(obs, &mut values)
+                    .and_then(|n| match KEEPS_HISTORY {
+                        true => control
+                            .input(seq, &mut values, n)
+                            .map_err(FirmwareError::Infer),
+                        // Without history the input is the sensor frame and snn-core checks it.
+                        false => Ok(n),
+                    })
+                    .and_then(|n| infer(&actor, ws, &values, n));
+                if KEEPS_HISTORY && let Ok(i) = &inferred {
+                    control.issued(&i.action_q16());
+                }
                 match &inferred {
                     Ok(i) => Reply::Actuate {
                         action: i.action(),
@@ -288,6 +315,10 @@ struct Inferred {
 impl Inferred {
     fn action(&self) -> &[i32] {
         &self.action[..self.act_dim]
+    }
+
+    fn action_q16(&self) -> [Q16; ACT] {
+        self.action.map(Q16::from_bits)
     }
 
     fn spikes(&self) -> &[u32] {
@@ -440,7 +471,7 @@ fn receive<T: Transport, const F: usize, const R: usize>(
                 link.send(seq, &Reply::Status(st))?;
                 continue;
             }
-            RequestView::Sense(_) | RequestView::Bench { .. } => {
+            RequestView::Sense(_) | RequestView::Bench { .. } | RequestView::Reset => {
                 link.send(seq, &Reply::Error(FirmwareError::Upload(UploadFault::Busy)))?;
                 continue;
             }

@@ -13,11 +13,13 @@
 extern crate std;
 
 pub mod adc;
+pub mod control;
 pub mod deploy;
 pub mod frame;
 pub mod msg;
 pub mod wire;
 
+pub use control::{ControlState, missed_frames};
 pub use deploy::{
     ActorShape, ControllerWorkspace, F32Workspace, LimitError, Quant, WORKSPACE_STATE,
     WORKSPACE_WIDTH, check_shape, load_model, model_crc,

@@ -14,7 +14,7 @@ use snn_core::model::{MAX_ACT, MAX_LAYERS};
 use snn_core::{InferError, ModelError};
 
 /// Bumped on any incompatible change of the messages.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 /// Most observation values one frame carries.
 pub const MAX_OBS: usize = 128;
 /// Most action values one frame carries (snn-core's limit).
@@ -101,6 +101,9 @@ pub enum Request<'a> {
         /// CRC-32 of the model file as sent.
         crc: u32,
     },
+    /// Starts an episode: the controller forgets its command history and numbers the frames
+    /// that follow from this request's sequence number; answered by [`Response::Status`].
+    Reset,
 }
 
 /// What the firmware is doing.

@@ -218,6 +218,8 @@ pub enum RequestView<'a> {
         /// CRC-32 of the model file as sent.
         crc: u32,
     },
+    /// [`crate::Request::Reset`].
+    Reset,
 }
 
 /// Decodes a request's message (after [`unframe`]) exactly as postcard decodes a
@@ -225,7 +227,7 @@ pub enum RequestView<'a> {
 pub fn parse_request(raw: &[u8]) -> Result<RequestView<'_>, FrameError> {
     let mut r = Reader { buf: raw };
     let q16 = |r: &mut Reader<'_>| r.i32().map(drop);
-    let req = match r.variant(6)? {
+    let req = match r.variant(7)? {
         0 => RequestView::Status,
         1 => RequestView::Sense(match r.variant(2)? {
             0 => ObservationView::Q16(r.seq(MAX_OBS, q16)?),
@@ -253,7 +255,8 @@ pub fn parse_request(raw: &[u8]) -> Result<RequestView<'_>, FrameError> {
             r.buf = rest;
             RequestView::UploadChunk { offset, data }
         }
-        _ => RequestView::UploadEnd { crc: r.u32()? },
+        5 => RequestView::UploadEnd { crc: r.u32()? },
+        _ => RequestView::Reset,
     };
     if !r.buf.is_empty() {
         return Err(FrameError::Trailing(r.buf.len() as u16));

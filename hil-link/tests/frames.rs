@@ -33,6 +33,7 @@ fn requests_and_responses_round_trip() {
             data: &data,
         },
         Request::UploadEnd { crc: 0xdead_beef },
+        Request::Reset,
     ];
     for (i, r) in requests.iter().enumerate() {
         let frame = encoded(i as u16, r);

@@ -55,6 +55,7 @@ fn same(view: &RequestView<'_>, req: &Request<'_>) -> bool {
             Request::UploadChunk { offset: o, data: d },
         ) => offset == o && data == d,
         (RequestView::UploadEnd { crc }, Request::UploadEnd { crc: c }) => crc == c,
+        (RequestView::Reset, Request::Reset) => true,
         _ => false,
     }
 }
@@ -102,6 +103,7 @@ fn request() -> impl Strategy<Value = Request<'static>> {
             data: &data[..n],
         }),
         any::<u32>().prop_map(|crc| Request::UploadEnd { crc }),
+        Just(Request::Reset),
     ]
 }
 

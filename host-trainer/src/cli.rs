@@ -381,6 +381,36 @@ pub struct TrainArgs {
     /// flags above override either.
     #[arg(long, value_enum)]
     pub recipe: Option<Recipe>,
+    /// Train in a named set of loop conditions: `mcu` (12-bit ADC and PWM), `latency1` (and one
+    /// period of latency), `drops` (and 10 % lost frames), `faults` (latency 1, 5 % lost, 5 %
+    /// corrupted frames, noise 0.01); the flags below override it.
+    #[arg(long = "loop", value_parser = PossibleValuesParser::new(["mcu", "latency1", "drops", "faults"]))]
+    pub loop_profile: Option<String>,
+    /// Actuation latency in control periods; the actor keeps that many past commands as input
+    /// (at most snn_core::MAX_HISTORY).
+    #[arg(long)]
+    pub latency: Option<usize>,
+    /// Draw each episode's latency from LATENCY_MIN..=LATENCY (domain randomisation).
+    #[arg(long)]
+    pub latency_min: Option<usize>,
+    /// ADC resolution in bits, 1..=16 (0: unquantised).
+    #[arg(long)]
+    pub obs_bits: Option<u8>,
+    /// ADC full scale (±), one value or one per channel (default: firmware-sim's per task).
+    #[arg(long, value_delimiter = ',')]
+    pub obs_range: Option<Vec<f64>>,
+    /// PWM resolution in bits, 2..=16 (0: unquantised).
+    #[arg(long)]
+    pub act_bits: Option<u8>,
+    /// Standard deviation of Gaussian sensor noise (observation units).
+    #[arg(long)]
+    pub obs_noise: Option<f64>,
+    /// Probability that a sensor frame is lost (the plant holds the last command).
+    #[arg(long)]
+    pub drop_rate: Option<f64>,
+    /// Probability that a sensor frame is corrupted (rejected by the controller's CRC).
+    #[arg(long)]
+    pub corrupt_rate: Option<f64>,
     /// Threads for the updates.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -454,9 +484,56 @@ impl TrainArgs {
         if !td3.is_empty() {
             t.insert("td3".into(), toml::Value::Table(td3));
         }
+        let conditions = self.conditions()?;
+        if !conditions.is_empty() {
+            t.insert("conditions".into(), toml::Value::Table(conditions));
+        }
         Ok(t)
     }
+
+    /// The loop-condition flags as the `conditions` table: the profile's values, then the flags.
+    fn conditions(&self) -> anyhow::Result<toml::Table> {
+        let mut c = match &self.loop_profile {
+            Some(name) => toml::Table::try_from(Profile::named(name)?.conditions())?,
+            None => toml::Table::new(),
+        };
+        let mut faults = match c.remove("faults") {
+            Some(toml::Value::Table(f)) => f,
+            _ => toml::Table::new(),
+        };
+        macro_rules! put {
+            ($table:expr, $key:literal, $v:expr) => {
+                if let Some(v) = &$v {
+                    $table.insert($key.into(), toml::Value::try_from(v)?);
+                }
+            };
+        }
+        put!(c, "latency", self.latency);
+        put!(c, "latency_min", self.latency_min);
+        put!(c, "obs_range", self.obs_range);
+        // 0 bits: no converter, i.e. no key (the profile's may have to go).
+        for (key, bits) in [("obs_bits", self.obs_bits), ("act_bits", self.act_bits)] {
+            match bits {
+                Some(0) => {
+                    c.remove(key);
+                }
+                Some(b) => {
+                    c.insert(key.into(), toml::Value::Integer(b.into()));
+                }
+                None => {}
+            }
+        }
+        put!(faults, "noise", self.obs_noise);
+        put!(faults, "drop_rate", self.drop_rate);
+        put!(faults, "corrupt_rate", self.corrupt_rate);
+        if !faults.is_empty() {
+            c.insert("faults".into(), toml::Value::Table(faults));
+        }
+        Ok(c)
+    }
 }
+
+use loop_conditions::Profile;
 
 /// A set of training settings, applied before the individual flags.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -3,6 +3,7 @@
 use crate::method::Method;
 use crate::spiking::{IntraConnections, ResetGrad};
 use crate::td3::{Hyper, ProxyLoss};
+use loop_conditions::LoopConditions;
 use serde::{Deserialize, Serialize};
 use snn_core::neuron::DnThetaUSign;
 use snn_core::{Decoder, Encoder, NeuronKind};
@@ -155,6 +156,10 @@ pub struct TrainConfig {
     /// Intra-layer connections of the output population (absent: none).
     #[serde(default = "no_intra", skip_serializing_if = "is_no_intra")]
     pub intra: IntraConnections,
+    /// The control loop trained in: converters, latency (the actor then keeps that many past
+    /// commands as input), noise, lost and corrupted frames (absent: the ideal loop).
+    #[serde(default, skip_serializing_if = "LoopConditions::is_nominal")]
+    pub conditions: LoopConditions,
     /// Gradient through the reset term.
     pub reset_grad: ResetGrad,
     /// Threads for the updates.
@@ -217,6 +222,7 @@ impl TrainConfig {
             decoder,
             mem_decay: 1.0,
             intra,
+            conditions: LoopConditions::default(),
             reset_grad: ResetGrad::Through,
             threads: 2,
             log_every: 1_000,
@@ -328,7 +334,15 @@ impl TrainConfig {
                 "tau and gamma must lie in [0, 1]".into(),
             ));
         }
+        self.conditions
+            .validate_for_training()
+            .map_err(|e| ConfigError::Invalid(format!("conditions: {e}")))?;
         self.check_deployable()
+    }
+
+    /// Commands of history the actor keeps as input (the loop's latency).
+    pub fn history(&self) -> usize {
+        self.conditions.history()
     }
 
     /// Refuses a spiking actor that no controller could run, before hours are spent training it:
@@ -347,7 +361,7 @@ impl TrainConfig {
                 intra: self.intra.is_some(),
                 intra_shift: 0,
             },
-            obs_dim: env.obs_dim(),
+            obs_dim: env.obs_dim() + self.history() * env.action_dim(),
             act_dim: env.action_dim(),
             enc_pop: self.enc_pop,
             dec_pop: self.dec_pop,

@@ -6,7 +6,7 @@
 
 use crate::checkpoint::Checkpoint;
 use crate::checkpoint::state::restore_actor;
-use crate::evaluate::{evaluate, mean_std};
+use crate::evaluate::{EvalLoop, evaluate, mean_std};
 use crate::learner::{env_shape, spiking_actor};
 use crate::run_dir::{CHECKPOINT, write_atomic};
 use crate::version::trainer_version;
@@ -63,7 +63,8 @@ pub struct ExportReport {
 }
 
 /// Runs the f32 and fixed-point actors of a quantised model file on `episodes` episodes of `env`
-/// (fresh env seeded `seed`), in the controller's workspace.
+/// (fresh env seeded `seed`), in the controller's workspace and the ideal loop (a model with a
+/// command history keeps it, as its controller does).
 pub fn evaluate_model(bytes: &[u8], env: &str, seed: u64, episodes: usize) -> Result<ModelReturns> {
     let buf = AlignedBuf::new(bytes);
     let model = hil_link::load_model(buf.bytes())
@@ -72,7 +73,11 @@ pub fn evaluate_model(bytes: &[u8], env: &str, seed: u64, episodes: usize) -> Re
     let fixed_actor = FixedActor::new(&model)?;
     let mut fws = Box::new(F32Workspace::new());
     let mut c = Counters::default();
-    let (float_returns, _) = evaluate(env, seed, episodes, &mut |o, a| {
+    let at = EvalLoop {
+        history: model.control.history as usize,
+        ..EvalLoop::ideal(env)
+    };
+    let (float_returns, _) = evaluate(at, seed, episodes, &mut |o, a| {
         float_actor
             .infer(&mut fws, o, a, &mut c)
             .expect("observation sizes match the model");
@@ -83,7 +88,7 @@ pub fn evaluate_model(bytes: &[u8], env: &str, seed: u64, episodes: usize) -> Re
     let mut obs_q = vec![Q16::ZERO; model.header.obs_dim as usize];
     let mut act_q = vec![Q16::ZERO; model.header.act_dim as usize];
     let mut last = Counters::default();
-    let (fixed_returns, _) = evaluate(env, seed, episodes, &mut |o, a| {
+    let (fixed_returns, _) = evaluate(at, seed, episodes, &mut |o, a| {
         o.iter()
             .zip(obs_q.iter_mut())
             .for_each(|(&x, q)| *q = Q16::saturating_from_num(x));
@@ -155,7 +160,10 @@ pub fn export(
     let shape = env_shape(cfg)?;
     let mut actor = spiking_actor(cfg, &shape)?;
     restore_actor(&ck, &mut actor)?;
-    let spec = actor.to_model_spec(&shape.low, &shape.high);
+    let spec = snn_core::ModelSpec {
+        control: cfg.conditions.record(),
+        ..actor.to_model_spec(&shape.low, &shape.high)
+    };
     let returns = evaluate_model(&spec.to_bytes(format)?, &cfg.env, cfg.seed + 100, episodes)?;
     let (method, version) = (cfg.method(), trainer_version());
     let run_name = run

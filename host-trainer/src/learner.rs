@@ -27,8 +27,10 @@ mod stream {
 /// The dimensions and action bounds of the run's env.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvShape {
-    /// Observation dimension.
+    /// The actors' and critics' observation: the env's plus the command history.
     pub obs_dim: usize,
+    /// The env's own observation dimension.
+    pub sensor_dim: usize,
     /// Lower action bounds.
     pub low: Vec<f32>,
     /// Upper action bounds.
@@ -39,7 +41,8 @@ pub struct EnvShape {
 pub fn env_shape(cfg: &TrainConfig) -> Result<EnvShape> {
     let probe = env::make(&cfg.env)?;
     Ok(EnvShape {
-        obs_dim: probe.obs_dim(),
+        obs_dim: probe.obs_dim() + cfg.history() * probe.action_dim(),
+        sensor_dim: probe.obs_dim(),
         low: probe.action_low().to_vec(),
         high: probe.action_high().to_vec(),
     })

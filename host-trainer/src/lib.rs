@@ -6,6 +6,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod control_loop;
 pub mod evaluate;
 pub mod export;
 pub mod learner;

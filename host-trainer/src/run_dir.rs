@@ -8,12 +8,14 @@ use std::path::{Path, PathBuf};
 pub const CONFIG: &str = "config.toml";
 /// Evaluation log (CSV).
 pub const EVALS: &str = "evals.csv";
+/// Evaluations in the ideal loop of a run trained under other loop conditions.
+pub const EVALS_NOMINAL: &str = "evals-nominal.csv";
 /// Training-metrics log (CSV).
 pub const METRICS: &str = "metrics.csv";
 /// Checkpoint of everything the run needs to continue.
 pub const CHECKPOINT: &str = "checkpoint.bin";
 /// The files a run writes; any of them marks a folder as holding a run.
-pub const RUN_FILES: [&str; 4] = [CONFIG, EVALS, METRICS, CHECKPOINT];
+pub const RUN_FILES: [&str; 5] = [CONFIG, EVALS, EVALS_NOMINAL, METRICS, CHECKPOINT];
 
 /// Why a folder cannot take a new run.
 #[derive(Debug, thiserror::Error)]

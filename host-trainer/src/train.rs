@@ -6,14 +6,17 @@
 use crate::checkpoint::Checkpoint;
 use crate::checkpoint::state::{RunState, restore, snapshot};
 use crate::config::{ActorKind, TrainConfig};
-use crate::evaluate::{evaluate, mean_std};
+use crate::control_loop::LoopedEnv;
+use crate::evaluate::{EvalLoop, evaluate};
 use crate::learner::{build_ann, build_spiking, rng_for};
 use crate::logs::{EvalRow, IntervalSums, MetricRow, evals_csv, metrics_csv};
 use crate::replay_buffer::ReplayBuffer;
-use crate::run_dir::{CHECKPOINT, CONFIG, EVALS, METRICS, prepare_new_run, write_atomic};
+use crate::run_dir::{
+    CHECKPOINT, CONFIG, EVALS, EVALS_NOMINAL, METRICS, prepare_new_run, write_atomic,
+};
 use crate::td3::{Actor, Td3};
 use anyhow::Result;
-use mujoco_tasks::{self as env, Env};
+use loop_conditions::LoopConditions;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::path::Path;
@@ -158,11 +161,16 @@ fn run_loop<A: Actor>(
     ck: Option<Checkpoint>,
     ctl: &RunControl<'_>,
 ) -> Result<Summary> {
-    let mut env: Box<dyn Env> = env::make(&cfg.env)?;
-    let (obs_dim, act_dim) = (env.obs_dim(), env.action_dim());
-    let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
+    let history = cfg.history();
+    let mut env = LoopedEnv::new(&cfg.env, &cfg.conditions, history)?;
+    let act_dim = env.env().action_dim();
+    let obs_dim = env.input().len();
+    let (low, high) = (
+        env.env().action_low().to_vec(),
+        env.env().action_high().to_vec(),
+    );
     let max_action = td3.max_action().to_vec();
-    let max_steps = env.max_episode_steps();
+    let max_steps = env.env().max_episode_steps();
     let total = cfg.start_steps + cfg.steps;
     let n_layers = if cfg.actor == ActorKind::Ann {
         0
@@ -172,21 +180,34 @@ fn run_loop<A: Actor>(
     let ck_path = cfg.out.join(CHECKPOINT);
 
     let eval_seed = cfg.seed + 100;
+    let ideal = LoopConditions::default();
+    // Evaluations run in the training loop's conditions; a run trained under others is also
+    // evaluated in the ideal loop, logged apart.
+    let looped = EvalLoop {
+        env: &cfg.env,
+        conditions: &cfg.conditions,
+        history,
+    };
+    let nominal = (!cfg.conditions.is_nominal()).then_some(EvalLoop {
+        conditions: &ideal,
+        ..looped
+    });
     let do_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<()> {
-        let (returns, lens) = evaluate(&cfg.env, eval_seed, cfg.eval_episodes, &mut |o, a| {
+        let (returns, lens) = evaluate(looped, eval_seed, cfg.eval_episodes, &mut |o, a| {
             a.copy_from_slice(td3.act(o));
         })?;
-        let (m, s) = mean_std(&returns);
-        evals.push(EvalRow {
-            step,
-            return_mean: m,
-            return_std: s,
-            episode_len_mean: lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64,
-        });
-        Ok(write_atomic(
-            &cfg.out.join(EVALS),
-            evals_csv(evals).as_bytes(),
-        )?)
+        evals.push(EvalRow::of(step, &returns, &lens));
+        write_atomic(&cfg.out.join(EVALS), evals_csv(evals).as_bytes())?;
+        Ok(())
+    };
+    let do_nominal_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<()> {
+        let Some(at) = nominal else { return Ok(()) };
+        let (returns, lens) = evaluate(at, eval_seed, cfg.eval_episodes, &mut |o, a| {
+            a.copy_from_slice(td3.act(o));
+        })?;
+        evals.push(EvalRow::of(step, &returns, &lens));
+        write_atomic(&cfg.out.join(EVALS_NOMINAL), evals_csv(evals).as_bytes())?;
+        Ok(())
     };
     let resumed = ck.is_some();
     let mut st = match ck {
@@ -194,6 +215,12 @@ fn run_loop<A: Actor>(
             let st = restore(&ck, &mut td3)?;
             // Logs written after the checkpoint belong to the abandoned continuation.
             write_atomic(&cfg.out.join(EVALS), evals_csv(&st.evals).as_bytes())?;
+            if nominal.is_some() {
+                write_atomic(
+                    &cfg.out.join(EVALS_NOMINAL),
+                    evals_csv(&st.nominal_evals).as_bytes(),
+                )?;
+            }
             write_atomic(
                 &cfg.out.join(METRICS),
                 metrics_csv(&st.metrics, n_layers).as_bytes(),
@@ -209,8 +236,11 @@ fn run_loop<A: Actor>(
                 metrics: Vec::new(),
                 interval: IntervalSums::default(),
                 episode: None,
+                nominal_evals: Vec::new(),
+                episode_seed: 0,
             };
             do_eval(&mut td3, 0, &mut st.evals)?;
+            do_nominal_eval(&mut td3, 0, &mut st.nominal_evals)?;
             st
         }
     };
@@ -220,7 +250,6 @@ fn run_loop<A: Actor>(
         report.evaluated(&st.evals, None);
     }
     let mut obs = vec![0f32; obs_dim];
-    let mut next_obs = vec![0f32; obs_dim];
     let mut action = vec![0f32; act_dim];
     let mut episode_steps = 0usize;
     let mut need_reset = true;
@@ -229,10 +258,10 @@ fn run_loop<A: Actor>(
     let mut eval_start = (Instant::now(), st.t);
     let (mut train_time, mut trained) = (0f64, 0u64);
     let mut interrupted = false;
-    if let Some(ep) = &st.episode {
+    if let Some((ep, lp)) = &st.episode {
         // Resumed mid-episode (after a signal): continue that episode where it stopped.
-        env.restore_episode(ep)?;
-        obs = to_f32(&ep.obs);
+        env.restore_episode(ep, lp, st.episode_seed)?;
+        obs.copy_from_slice(env.input());
         episode_steps = ep.elapsed_steps;
         need_reset = false;
     }
@@ -256,37 +285,40 @@ fn run_loop<A: Actor>(
                 snapshot(cfg, &td3, &st).save(&ck_path)?;
                 next_checkpoint = (st.t / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
             }
-            obs = to_f32(&env.reset(Some(st.rng.random())));
+            // One draw seeds both the env and the loop's faults (on their own stream), so an
+            // ideal-loop run draws what it always drew.
+            st.episode_seed = st.rng.random();
+            obs.copy_from_slice(env.reset(Some(st.episode_seed), st.episode_seed)?);
             episode_steps = 0;
         }
         let step_start = Instant::now();
-        if st.t < cfg.start_steps {
-            for (d, a) in action.iter_mut().enumerate() {
-                *a = st.rng.random_range(low[d]..=high[d]);
-            }
-        } else {
-            let a = td3.act(&obs);
-            for (d, (x, &y)) in action.iter_mut().zip(a).enumerate() {
-                let eps: f32 = StandardNormal.sample(&mut st.rng);
-                *x = (y + eps * max_action[d] * cfg.expl_noise).clamp(low[d], high[d]);
+        // A period whose sensor frame is lost gets no command: nothing is drawn for it.
+        if env.delivered() {
+            if st.t < cfg.start_steps {
+                for (d, a) in action.iter_mut().enumerate() {
+                    *a = st.rng.random_range(low[d]..=high[d]);
+                }
+            } else {
+                let a = td3.act(&obs);
+                for (d, (x, &y)) in action.iter_mut().zip(a).enumerate() {
+                    let eps: f32 = StandardNormal.sample(&mut st.rng);
+                    *x = (y + eps * max_action[d] * cfg.expl_noise).clamp(low[d], high[d]);
+                }
             }
         }
-        let r = env.step(&action)?;
+        let period = env.step(&action)?;
+        let r = &period.step;
         episode_steps += 1;
-        next_obs
-            .iter_mut()
-            .zip(&r.obs)
-            .for_each(|(a, &b)| *a = b as f32);
         // sfujim: a time-limit end is stored as not-done, even if it coincides with termination.
         let done = r.terminated || r.truncated;
         st.replay.push(
             &obs,
-            &action,
+            &period.executed,
             r.reward as f32,
-            &next_obs,
+            env.input(),
             done && episode_steps < max_steps,
         );
-        std::mem::swap(&mut obs, &mut next_obs);
+        obs.copy_from_slice(env.input());
         if st.t >= cfg.start_steps {
             let s = td3.train_step(&st.replay, &mut st.rng);
             st.interval.add(s.critic_loss, s.actor_loss, s.proxy_loss);
@@ -319,6 +351,7 @@ fn run_loop<A: Actor>(
         if st.t % cfg.eval_every == 0 {
             let speed = (st.t - eval_start.1) as f64 / eval_start.0.elapsed().as_secs_f64();
             do_eval(&mut td3, st.t, &mut st.evals)?;
+            do_nominal_eval(&mut td3, st.t, &mut st.nominal_evals)?;
             report.evaluated(&st.evals, Some(speed));
             eval_start = (Instant::now(), st.t);
         }
@@ -338,8 +371,4 @@ fn run_loop<A: Actor>(
         },
         interrupted,
     })
-}
-
-fn to_f32(x: &[f64]) -> Vec<f32> {
-    x.iter().map(|&v| v as f32).collect()
 }

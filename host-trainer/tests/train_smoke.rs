@@ -238,3 +238,71 @@ fn default_folders_differ_between_runs_and_not_within_one() {
     let name = a.out.display().to_string();
     assert!(name.starts_with("runs/pt-lif-hopper-s0-"), "{name}");
 }
+
+#[test]
+fn a_run_in_a_faulty_loop_resumes_exactly_and_logs_the_ideal_loop_apart() {
+    let dir = scratch("resume-loop");
+    let stop = AtomicBool::new(false);
+    let looped = |out: &Path| TrainConfig {
+        conditions: loop_conditions::LoopConditions {
+            latency: 2,
+            latency_min: Some(1),
+            faults: loop_conditions::FaultConfig {
+                noise: 0.01,
+                drop_rate: 0.2,
+                corrupt_rate: 0.1,
+            },
+            ..loop_conditions::Profile::Mcu.conditions()
+        },
+        ..short(ActorKind::Lif, TargetKind::Proxy, out)
+    };
+    let full = train(&looped(&dir.join("full")), &ctl(&stop, None)).unwrap();
+    let cut = dir.join("cut");
+    train(&looped(&cut), &ctl(&stop, Some(1_100))).unwrap();
+    let halted = Checkpoint::load(&cut.join(CHECKPOINT)).unwrap();
+    let lp = halted
+        .meta
+        .loop_episode
+        .as_ref()
+        .expect("a mid-episode halt keeps the loop's side of the episode");
+    assert!(lp.plant.is_some());
+    assert_eq!(lp.history.len(), 2, "two commands of one action");
+    assert_eq!(lp.input.len(), 11 + 2);
+    let rest = resume(&cut, &ctl(&stop, None)).unwrap();
+    assert_eq!(rest.evals, full.evals);
+    let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    for f in ["evals.csv", "evals-nominal.csv"] {
+        assert_eq!(read(&cut, f), read(&dir.join("full"), f), "{f}");
+    }
+    assert_ne!(
+        read(&cut, "evals.csv"),
+        read(&cut, "evals-nominal.csv"),
+        "the faulty and the ideal loop give other returns"
+    );
+    let a = Checkpoint::load(&dir.join("full").join(CHECKPOINT)).unwrap();
+    let b = Checkpoint::load(&cut.join(CHECKPOINT)).unwrap();
+    assert_eq!(a.data, b.data, "weights, optimiser states or replay differ");
+    let cfg: TrainConfig = toml::from_str(&read(&cut, "config.toml")).unwrap();
+    assert_eq!(
+        cfg.conditions,
+        looped(&cut).conditions,
+        "recorded in config.toml"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn loop_settings_a_controller_cannot_honour_are_refused_at_start() {
+    let dir = scratch("refused-loop");
+    let stop = AtomicBool::new(false);
+    let cfg = TrainConfig {
+        conditions: loop_conditions::LoopConditions {
+            latency: snn_core::MAX_HISTORY + 1,
+            ..Default::default()
+        },
+        ..short(ActorKind::Lif, TargetKind::Proxy, &dir)
+    };
+    let err = train(&cfg, &ctl(&stop, None)).unwrap_err().to_string();
+    assert!(err.contains("snn_core::MAX_HISTORY"), "{err}");
+    assert!(!dir.exists(), "nothing written for a refused run");
+}

@@ -6,8 +6,9 @@
 //! definition of the dynamics ([`neuron`]): an f32 reference and an integer Q15.16 path with
 //! i16/i8 weights that firmware runs. Models are read in place from a versioned file ([`model`]).
 //!
-//! - [`Model::from_bytes`]: validate and borrow a model file (format versions 1 and 2; version
-//!   2 may record where the model came from, [`Model::provenance`]).
+//! - [`Model::from_bytes`]: validate and borrow a model file (format versions 1 to 4; version
+//!   2 may record where the model came from, [`Model::provenance`], version 3 the architecture,
+//!   version 4 the loop it was trained for and the command history it keeps, [`control`]).
 //! - [`F32Actor`] / [`FixedActor`] with a caller-owned [`Workspace`]: one call per inference.
 //! - [`Counters`] and [`EnergyModel`]: spikes, synaptic operations and the energy estimate.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -18,6 +19,7 @@ compile_error!(
 );
 
 pub mod arch;
+pub mod control;
 mod crc;
 pub mod encoder;
 pub mod energy;
@@ -33,6 +35,7 @@ mod tables;
 pub mod write;
 
 pub use arch::{Architecture, Decoder, Encoder};
+pub use control::{ActionHistory, LoopRecord, MAX_HISTORY, MAX_HISTORY_VALUES};
 pub use crc::crc32;
 pub use energy::{Energy, EnergyModel};
 pub use model::{Aligned, Model, ModelError, Provenance, WeightFormat};

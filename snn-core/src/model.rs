@@ -5,6 +5,7 @@
 //! panics on any input.
 
 use crate::arch::{Architecture, Decoder};
+use crate::control::{LoopRecord, MAX_HISTORY};
 use crate::crc::crc32;
 use crate::neuron::{NeuronKind, NeuronParams};
 use heapless::Vec as HVec;
@@ -12,8 +13,10 @@ use serde::{Deserialize, Serialize};
 
 /// First four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"SNNM";
-/// The newest format version this build reads and writes (version 3: an architecture record).
-pub const FORMAT_VERSION: u16 = 3;
+/// The newest format version this build reads and writes (version 4: a loop record).
+pub const FORMAT_VERSION: u16 = 4;
+/// The version written for models that version 3 can describe ([`LoopRecord::NOMINAL`]).
+pub const ARCH_FORMAT_VERSION: u16 = 3;
 /// The version written for models that version 2 can describe ([`Architecture::POPSAN`]), so
 /// readers built before version 3 keep reading them.
 pub const POPSAN_FORMAT_VERSION: u16 = 2;
@@ -408,6 +411,8 @@ pub struct Model<'a> {
     pub arch: Architecture,
     /// Present iff `arch.intra`.
     pub intra: Option<Intra<'a>>,
+    /// Command history and trained loop conditions ([`LoopRecord::NOMINAL`] before version 4).
+    pub control: LoopRecord,
     /// Where the model came from; `None` for version-1 files and files written without it.
     pub provenance: Option<Provenance<'a>>,
 }
@@ -477,6 +482,11 @@ impl<'a> Model<'a> {
         } else {
             (Architecture::POPSAN, rest)
         };
+        let (control, rest) = if version >= 4 {
+            postcard::take_from_bytes::<LoopRecord>(rest).map_err(|_| ModelError::HeaderDecode)?
+        } else {
+            (LoopRecord::NOMINAL, rest)
+        };
         let (provenance, rest) = if version >= 2 {
             postcard::take_from_bytes::<Option<Provenance<'a>>>(rest)
                 .map_err(|_| ModelError::HeaderDecode)?
@@ -488,6 +498,7 @@ impl<'a> Model<'a> {
         }
         check_sizes(&header)?;
         check_arch(&header, &arch)?;
+        check_control(&header, &control)?;
 
         let lens = header.blob_lengths(&arch);
         let mut offsets: HVec<usize, MAX_BLOBS> = HVec::new();
@@ -599,6 +610,7 @@ impl<'a> Model<'a> {
             fixed,
             arch,
             intra,
+            control,
             provenance,
         };
         model.check_values()?;
@@ -682,6 +694,13 @@ impl<'a> Model<'a> {
     /// Where the model came from; `None` for version-1 files and files written without it.
     pub fn provenance(&self) -> Option<Provenance<'a>> {
         self.provenance
+    }
+
+    /// Sensor values the plant sends per inference: the actor's input without the command
+    /// history the controller appends itself.
+    pub fn sensor_dim(&self) -> usize {
+        let h = &self.header;
+        h.obs_dim as usize - self.control.history as usize * h.act_dim as usize
     }
 
     /// Number of encoder neurons.
@@ -799,6 +818,41 @@ fn check_arch(h: &Header, a: &Architecture) -> Result<(), ModelError> {
         return Err(ModelError::InconsistentSizes(
             "an intra-layer weight shift needs quantised intra-layer weights",
         ));
+    }
+    Ok(())
+}
+
+fn check_control(h: &Header, c: &LoopRecord) -> Result<(), ModelError> {
+    if c.history as usize > MAX_HISTORY {
+        return Err(ModelError::ParamOutOfRange(
+            "history (at most MAX_HISTORY commands)",
+        ));
+    }
+    // The history is part of the input, so at least one sensor value must remain.
+    if c.history as usize * h.act_dim as usize >= h.obs_dim as usize {
+        return Err(ModelError::InconsistentSizes(
+            "the command history fills the whole input (obs_dim <= history x act_dim)",
+        ));
+    }
+    if c.latency_min > c.latency {
+        return Err(ModelError::ParamOutOfRange("latency_min above latency"));
+    }
+    if c.obs_bits > 16 || c.act_bits > 16 || c.act_bits == 1 {
+        return Err(ModelError::ParamOutOfRange("converter bits"));
+    }
+    for (name, p) in [("drop_rate", c.drop_rate), ("corrupt_rate", c.corrupt_rate)] {
+        if !p.is_finite() {
+            return Err(ModelError::NonFinite(name));
+        }
+        if !(0.0..=1.0).contains(&p) {
+            return Err(ModelError::ParamOutOfRange(name));
+        }
+    }
+    if !c.noise.is_finite() {
+        return Err(ModelError::NonFinite("noise"));
+    }
+    if c.noise < 0.0 {
+        return Err(ModelError::ParamOutOfRange("noise"));
     }
     Ok(())
 }

@@ -1,10 +1,11 @@
 //! Writing model files (feature `std`): the one writer the trainer, tests and tools share.
 
 use crate::arch::Architecture;
+use crate::control::LoopRecord;
 use crate::crc::crc32;
 use crate::model::{
-    BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError, POPSAN_FORMAT_VERSION,
-    PREAMBLE_LEN, Provenance, WeightFormat, Weights, align_up,
+    ARCH_FORMAT_VERSION, BLOB_ALIGN, FORMAT_VERSION, Header, MAGIC, MAX_SHIFT, Model, ModelError,
+    POPSAN_FORMAT_VERSION, PREAMBLE_LEN, Provenance, WeightFormat, Weights, align_up,
 };
 use crate::neuron::NeuronParams;
 use crate::scalar::{Q16_FRAC, f32_to_fixed_bits};
@@ -56,6 +57,9 @@ pub struct ModelSpec {
     /// output neuron J's weights to the `dec_pop` neurons of its group) and biases; present iff
     /// `arch.intra`.
     pub intra: Option<LayerSpec>,
+    /// Command history and trained loop conditions; with a history, `obs_dim` counts the
+    /// appended commands too (`history · act_dim` of the inputs).
+    pub control: LoopRecord,
 }
 
 /// Largest shift s with `max_abs · 2^s ≤ qmax`, clamped to 0..=MAX_SHIFT.
@@ -103,7 +107,8 @@ impl ModelSpec {
 
     /// Serialises the model with the given weight storage, without a provenance record
     /// ([`Model::provenance`] reads `None`); the result is checked by the loader. The file is
-    /// version 2 if that version can describe the model ([`Architecture::POPSAN`]), else 3.
+    /// version 2 if that version can describe the model ([`Architecture::POPSAN`]), else 3, and 4
+    /// only with a loop record ([`LoopRecord::is_nominal`] false).
     pub fn to_bytes(&self, format: WeightFormat) -> Result<Vec<u8>, ModelError> {
         self.write(format, None)
     }
@@ -160,10 +165,12 @@ impl ModelSpec {
             },
             ..self.arch
         };
-        let version = if arch.is_popsan() {
+        let version = if !self.control.is_nominal() {
+            FORMAT_VERSION
+        } else if arch.is_popsan() {
             POPSAN_FORMAT_VERSION
         } else {
-            FORMAT_VERSION
+            ARCH_FORMAT_VERSION
         };
         let header = Header {
             neuron: self.neuron,
@@ -183,11 +190,16 @@ impl ModelSpec {
         };
         self.check_spec(&header)?;
 
-        // The header region: the header, (version 3) the architecture, the optional provenance.
+        // The header region: the header, (version 3) the architecture, (version 4) the loop
+        // record, the optional provenance.
         let header_bytes = postcard::to_stdvec(&header)
             .and_then(|h| match version {
                 POPSAN_FORMAT_VERSION => Ok(h),
                 _ => postcard::to_extend(&arch, h),
+            })
+            .and_then(|h| match version {
+                FORMAT_VERSION => postcard::to_extend(&self.control, h),
+                _ => Ok(h),
             })
             .and_then(|h| postcard::to_extend(&provenance, h))
             .map_err(|_| ModelError::HeaderDecode)?;
@@ -342,6 +354,7 @@ impl ModelSpec {
                 weights: dequantise(&i.weights),
                 bias: i.bias.to_vec(),
             }),
+            control: m.control,
         }
     }
 }
@@ -455,6 +468,7 @@ pub fn random_spec_pop(
         action_high: std::vec![1.0; act],
         arch: Architecture::POPSAN,
         intra: None,
+        control: LoopRecord::NOMINAL,
     }
 }
 

@@ -5,12 +5,12 @@ mod common;
 use common::random_spec;
 use proptest::prelude::*;
 use snn_core::model::{
-    FORMAT_VERSION, MAX_PROVENANCE_STR, MAX_SHIFT, OLDEST_FORMAT_VERSION, POPSAN_FORMAT_VERSION,
-    PREAMBLE_LEN,
+    ARCH_FORMAT_VERSION, FORMAT_VERSION, MAX_PROVENANCE_STR, MAX_SHIFT, OLDEST_FORMAT_VERSION,
+    POPSAN_FORMAT_VERSION, PREAMBLE_LEN,
 };
 use snn_core::{
-    AlignedBuf, Architecture, Decoder, Encoder, ModelError, ModelSpec, NeuronKind, Provenance,
-    WeightFormat, crc32, with_architecture,
+    ActionHistory, AlignedBuf, Architecture, Decoder, Encoder, LoopRecord, MAX_HISTORY, ModelError,
+    ModelSpec, NeuronKind, Provenance, WeightFormat, crc32, with_architecture,
 };
 use std::path::PathBuf;
 
@@ -402,7 +402,10 @@ fn version_3_records_the_architecture_and_round_trips() {
                 spec.to_bytes(format).unwrap(),
                 spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap(),
             ] {
-                assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), FORMAT_VERSION);
+                assert_eq!(
+                    u16::from_le_bytes([bytes[4], bytes[5]]),
+                    ARCH_FORMAT_VERSION
+                );
                 assert_every_truncation_is_truncated(&bytes, &format!("{arch:?} {format:?}"));
                 let buf = AlignedBuf::new(&bytes);
                 let m = buf.model().unwrap();
@@ -595,4 +598,96 @@ proptest! {
             let _ = load(&b);
         }
     }
+}
+
+/// A model keeping `history` commands: 3 sensor values plus 2 actions per command.
+fn with_history(history: u8) -> ModelSpec {
+    let mut spec = random_spec(
+        7,
+        NeuronKind::Lif,
+        3 + 2 * history as usize,
+        2,
+        &[12, 8],
+        1.5,
+    );
+    spec.control = LoopRecord {
+        history,
+        latency: history,
+        latency_min: 0,
+        obs_bits: 12,
+        act_bits: 10,
+        noise: 0.01,
+        drop_rate: 0.05,
+        corrupt_rate: 0.05,
+    };
+    spec
+}
+
+#[test]
+fn version_4_records_the_loop_and_round_trips() {
+    for arch in [Architecture::POPSAN, architectures()[2]] {
+        let spec = with_architecture(with_history(2), arch, 3);
+        for format in [WeightFormat::F32, WeightFormat::I16, WeightFormat::I8] {
+            let bytes = spec.to_bytes_with_provenance(format, &PROVENANCE).unwrap();
+            assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), FORMAT_VERSION);
+            assert_every_truncation_is_truncated(&bytes, &format!("{arch:?} {format:?}"));
+            let buf = AlignedBuf::new(&bytes);
+            let m = buf.model().unwrap();
+            assert_eq!(m.control, spec.control);
+            assert_eq!(m.sensor_dim(), 3);
+            assert_eq!(m.provenance(), Some(PROVENANCE));
+            assert_eq!(ActionHistory::<f32>::for_model(&m).width(), 4);
+            if format == WeightFormat::F32 {
+                assert_eq!(ModelSpec::from_model(&m), spec);
+            }
+        }
+    }
+    // Without a loop record nothing changes: the older versions are written as before.
+    let mut nominal = with_history(0);
+    nominal.control = LoopRecord::NOMINAL;
+    let b = nominal.to_bytes(WeightFormat::I16).unwrap();
+    assert_eq!(u16::from_le_bytes([b[4], b[5]]), POPSAN_FORMAT_VERSION);
+    assert_eq!(
+        AlignedBuf::new(&b).model().unwrap().control,
+        LoopRecord::NOMINAL
+    );
+}
+
+#[test]
+fn loop_records_a_controller_cannot_honour_are_refused() {
+    let base = with_history(1);
+    let refused = |f: &dyn Fn(&mut LoopRecord)| {
+        let mut s = base.clone();
+        f(&mut s.control);
+        s.to_bytes(WeightFormat::I16).unwrap_err()
+    };
+    assert!(matches!(
+        refused(&|c| c.history = MAX_HISTORY as u8 + 1),
+        ModelError::ParamOutOfRange(_)
+    ));
+    // History 3 of 2 actions is all 5 inputs: no sensor value would remain.
+    assert!(matches!(
+        refused(&|c| c.history = 3),
+        ModelError::InconsistentSizes(_)
+    ));
+    assert_eq!(
+        refused(&|c| c.drop_rate = f32::NAN),
+        ModelError::NonFinite("drop_rate")
+    );
+    assert_eq!(
+        refused(&|c| c.corrupt_rate = 1.5),
+        ModelError::ParamOutOfRange("corrupt_rate")
+    );
+    assert_eq!(
+        refused(&|c| c.noise = -0.1),
+        ModelError::ParamOutOfRange("noise")
+    );
+    assert_eq!(
+        refused(&|c| c.act_bits = 1),
+        ModelError::ParamOutOfRange("converter bits")
+    );
+    assert_eq!(
+        refused(&|c| c.latency_min = 3),
+        ModelError::ParamOutOfRange("latency_min above latency")
+    );
 }

@@ -16,7 +16,7 @@ use common::{random_obs, random_spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use snn_core::model::{BLOB_ALIGN, FORMAT_VERSION, PREAMBLE_LEN};
+use snn_core::model::{ARCH_FORMAT_VERSION, BLOB_ALIGN, PREAMBLE_LEN};
 use snn_core::neuron::DnThetaUSign;
 use snn_core::{
     AlignedBuf, Architecture, Counters, Decoder, Encoder, FixedActor, FixedPath, NeuronKind,
@@ -266,7 +266,7 @@ fn v3_cases() -> [(&'static str, snn_core::ModelSpec, WeightFormat); 3] {
 fn version_3_goldens_are_what_the_writer_gives_and_run_as_recorded() {
     for (name, spec, format) in v3_cases() {
         let bytes = spec.to_bytes(format).unwrap();
-        assert_eq!(u16_at(&bytes, 4), FORMAT_VERSION, "{name}");
+        assert_eq!(u16_at(&bytes, 4), ARCH_FORMAT_VERSION, "{name}");
         let got = run(&bytes, 42);
         if bless() {
             std::fs::write(dir().join(format!("{name}.snn")), &bytes).unwrap();

@@ -51,7 +51,7 @@ fn host_and_qemu_agree_on_an_observation_sequence() {
                 counts,
             };
             for o in [&q16, &adc] {
-                let (a, b) = (host.sense(o).unwrap(), qemu.sense(o).unwrap());
+                let (a, b) = (host.sense(1, o).unwrap(), qemu.sense(1, o).unwrap());
                 assert_eq!(
                     (&a.action_bits, &a.spikes, a.sops),
                     (&b.action_bits, &b.spikes, b.sops),

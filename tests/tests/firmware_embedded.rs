@@ -73,8 +73,8 @@ fn embedded_hopper_i8_matches_the_host_bit_for_bit() {
         }
         let o = Observation::Q16(heapless::Vec::from_slice(&obs).unwrap());
         assert_eq!(
-            qemu.sense(&o).unwrap().action_bits,
-            host.sense(&o).unwrap().action_bits
+            qemu.sense(1, &o).unwrap().action_bits,
+            host.sense(1, &o).unwrap().action_bits
         );
     }
     insns.sort_unstable();

@@ -81,7 +81,7 @@ fn firmware_corrupt_model_is_reported_and_then_only_errors_are_served() {
     // From now on every request, even a good model, gets the same error.
     for result in [
         mcu.status().map(|_| ()),
-        mcu.sense(&obs()).map(|_| ()),
+        mcu.sense(1, &obs()).map(|_| ()),
         mcu.load_model(&golden("lif_i16")).map(|_| ()),
     ] {
         assert!(
@@ -92,7 +92,7 @@ fn firmware_corrupt_model_is_reported_and_then_only_errors_are_served() {
     // The host backend refuses the same file with the same fault.
     let mut host = HostMcu::new(&model);
     assert!(matches!(
-        host.sense(&obs()),
+        host.sense(1, &obs()),
         Err(ControllerError::Firmware(FirmwareError::Model(f))) if f == fault
     ));
 }
@@ -126,7 +126,7 @@ fn firmware_failed_transfer_falls_back_to_the_embedded_model() {
     );
     let status = mcu.status().unwrap();
     assert_eq!((status.state, status.model_crc), (McuState::Ready, builtin));
-    mcu.sense(&obs()).unwrap();
+    mcu.sense(1, &obs()).unwrap();
 }
 
 #[test]
@@ -139,7 +139,7 @@ fn firmware_that_stops_answering_times_out() {
     // still be answered, so wait until every thread is in state T.
     wait_until_stopped(mcu.pid());
     let t = Instant::now();
-    let err = mcu.sense(&obs()).unwrap_err();
+    let err = mcu.sense(1, &obs()).unwrap_err();
     assert!(matches!(err, ControllerError::Timeout { .. }), "{err}");
     assert!(t.elapsed() < Duration::from_secs(2));
     // Resumed, the firmware answers the old request late; that reply is skipped, not mistaken
@@ -193,7 +193,7 @@ fn tempfile_dir() -> PathBuf {
 fn firmware_bad_requests_get_typed_errors() {
     let mut mcu = start();
     let short = Observation::Q16(heapless::Vec::from_slice(&[1, 2, 3]).unwrap());
-    let err = mcu.sense(&short).unwrap_err();
+    let err = mcu.sense(1, &short).unwrap_err();
     assert!(
         matches!(
             err,
@@ -209,7 +209,7 @@ fn firmware_bad_requests_get_typed_errors() {
         full_scale: 1 << 16,
         counts: heapless::Vec::from_slice(&[0, 1, 4096, 3]).unwrap(),
     };
-    let err = mcu.sense(&adc).unwrap_err();
+    let err = mcu.sense(1, &adc).unwrap_err();
     assert!(
         matches!(
             err,
@@ -245,7 +245,7 @@ fn firmware_bad_requests_get_typed_errors() {
     );
     // None of this disturbed the loaded model.
     assert_eq!(mcu.status().unwrap().state, McuState::Ready);
-    mcu.sense(&obs()).unwrap();
+    mcu.sense(1, &obs()).unwrap();
 }
 
 #[test]

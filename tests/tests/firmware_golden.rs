@@ -55,7 +55,10 @@ fn check(mcu: &mut QemuMcu, name: &str, cases: &[Value]) {
         }
         // The control-loop frame runs the same inference.
         let step = mcu
-            .sense(&Observation::Q16(heapless::Vec::from_slice(&obs).unwrap()))
+            .sense(
+                1,
+                &Observation::Q16(heapless::Vec::from_slice(&obs).unwrap()),
+            )
             .unwrap();
         assert_eq!(
             step.action_bits,

@@ -1,11 +1,11 @@
 //! The hardware-in-the-loop loop on InvertedDoublePendulum-v4: backends agree, quantisation off
 //! reproduces the in-process fixed-point actor, faults are counted and held, latency shifts.
 
-use firmware_sim::faults::FaultConfig;
 use firmware_sim::hil::{Episode, Hil, HilConfig, InProcessLink};
-use firmware_sim::plant::{Adc, Pwm, default_obs_range};
 use firmware_sim::report::{DEFAULT_ACT_BITS, DEFAULT_OBS_BITS};
 use firmware_sim::{Controller, HostMcu, QemuConfig, QemuMcu};
+use loop_conditions::FaultConfig;
+use loop_conditions::{Adc, Pwm, default_obs_range};
 use mujoco_tasks::{self as env, Env};
 use snn_core::{
     AlignedBuf, Counters, FixedActor, FixedPath, LayerSpec, ModelSpec, NeuronKind, NeuronParams,
@@ -55,6 +55,7 @@ fn model() -> Vec<u8> {
         action_high: vec![1.0; act],
         arch: snn_core::Architecture::POPSAN,
         intra: None,
+        control: snn_core::LoopRecord::NOMINAL,
     };
     spec.to_bytes(WeightFormat::I16).expect("valid spec")
 }

@@ -52,6 +52,9 @@ pub const OBS: usize = dims::OBS;
 /// Action values: the embedded model's.
 #[cfg(feature = "embedded-only")]
 pub const ACT: usize = dims::ACT;
+/// Command-history values: the embedded model's.
+#[cfg(feature = "embedded-only")]
+pub const HISTORY: usize = dims::HISTORY;
 /// Populations with spike counts: the embedded model's.
 #[cfg(feature = "embedded-only")]
 pub const POPULATIONS: usize = dims::POPULATIONS;
@@ -71,6 +74,9 @@ pub const OBS: usize = hil_link::MAX_OBS;
 /// Action values: the protocol's limit.
 #[cfg(not(feature = "embedded-only"))]
 pub const ACT: usize = hil_link::MAX_ACTIONS;
+/// Command-history values: the largest history.
+#[cfg(not(feature = "embedded-only"))]
+pub const HISTORY: usize = snn_core::MAX_HISTORY_VALUES;
 /// Populations with spike counts: the protocol's limit.
 #[cfg(not(feature = "embedded-only"))]
 pub const POPULATIONS: usize = hil_link::MAX_POPULATIONS;

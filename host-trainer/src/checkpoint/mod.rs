@@ -84,6 +84,16 @@ pub struct Meta {
     /// The episode in progress, for a checkpoint taken mid-episode (absent in older files).
     #[serde(default)]
     pub episode: Option<mujoco_tasks::EpisodeState>,
+    /// The loop's side of that episode (absent in older files and for ideal-loop runs that
+    /// predate it: then the env's observation is the input).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_episode: Option<crate::control_loop::LoopEpisode>,
+    /// The seed of the episode in progress (env reset and loop faults).
+    #[serde(default)]
+    pub episode_seed: u64,
+    /// Evaluations in the ideal loop, for runs trained under other conditions.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub nominal_evals: Vec<EvalRow>,
     /// Optimiser steps by name.
     pub adam: Vec<(String, u64)>,
     /// Names and lengths of the arrays that follow the header.

@@ -3,6 +3,7 @@
 
 use super::{Checkpoint, CheckpointError, Meta, RngState};
 use crate::config::TrainConfig;
+use crate::control_loop::LoopEpisode;
 use crate::logs::{EvalRow, IntervalSums, MetricRow};
 use crate::nn::Adam;
 use crate::replay_buffer::ReplayBuffer;
@@ -25,8 +26,12 @@ pub struct RunState {
     pub metrics: Vec<MetricRow>,
     /// Sums of the current logging interval.
     pub interval: IntervalSums,
-    /// The episode in progress when the checkpoint was taken mid-episode.
-    pub episode: Option<EpisodeState>,
+    /// The episode in progress when the checkpoint was taken mid-episode, with the loop's side.
+    pub episode: Option<(EpisodeState, LoopEpisode)>,
+    /// The seed of the episode in progress.
+    pub episode_seed: u64,
+    /// Evaluations in the ideal loop (runs trained under other conditions).
+    pub nominal_evals: Vec<EvalRow>,
 }
 
 fn adam_arrays<'a>(
@@ -76,7 +81,10 @@ pub fn snapshot<A: Actor>(cfg: &TrainConfig, td3: &Td3<A>, st: &RunState) -> Che
             evals: st.evals.clone(),
             metrics: st.metrics.clone(),
             replay: [st.replay.capacity(), len, next],
-            episode: st.episode.clone(),
+            episode: st.episode.as_ref().map(|(e, _)| e.clone()),
+            loop_episode: st.episode.as_ref().map(|(_, l)| l.clone()),
+            episode_seed: st.episode_seed,
+            nominal_evals: st.nominal_evals.clone(),
             adam: steps,
             arrays: arrays.iter().map(|(n, a)| (n.clone(), a.len())).collect(),
         },
@@ -164,6 +172,17 @@ pub fn restore<A: Actor>(ck: &Checkpoint, td3: &mut Td3<A>) -> Result<RunState, 
         evals: m.evals.clone(),
         metrics: m.metrics.clone(),
         interval: m.interval,
-        episode: m.episode.clone(),
+        episode: m.episode.as_ref().map(|e| {
+            let lp = m.loop_episode.clone().unwrap_or_else(|| LoopEpisode {
+                plant: None,
+                history: Vec::new(),
+                last: Vec::new(),
+                input: e.obs.iter().map(|&x| x as f32).collect(),
+                delivered: true,
+            });
+            (e.clone(), lp)
+        }),
+        episode_seed: m.episode_seed,
+        nominal_evals: m.nominal_evals.clone(),
     })
 }

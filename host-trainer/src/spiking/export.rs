@@ -44,6 +44,7 @@ impl SpikingActor {
                 weights: p[self.intra_w.clone()].to_vec(),
                 bias: p[self.intra_b.clone()].to_vec(),
             }),
+            control: snn_core::LoopRecord::NOMINAL,
         }
     }
 }

@@ -2,9 +2,10 @@
 //! the controller's Q15.16 action into an applied command.
 //!
 //! Both are integer mappings shared with the wire protocol ([`hil_link::adc`]), so the two
-//! controller backends see exactly the same inputs and their commands map to the same outputs.
+//! controller backends see exactly the same inputs and their commands map to the same outputs,
+//! and the trainer sees the same values as the controller.
 
-use crate::hil::HilError;
+use crate::ConditionsError;
 use hil_link::{MAX_OBS, Observation};
 use snn_core::Q16;
 
@@ -45,16 +46,16 @@ pub struct Adc {
 
 impl Adc {
     /// An ADC with `bits` (1..=16, `None` = unquantised) and per-channel ranges `full_scale`.
-    pub fn new(bits: Option<u8>, full_scale: &[f64]) -> Result<Self, HilError> {
+    pub fn new(bits: Option<u8>, full_scale: &[f64]) -> Result<Self, ConditionsError> {
         if let Some(b) = bits
             && !(1..=16).contains(&b)
         {
-            return Err(HilError::Config(format!(
+            return Err(ConditionsError(format!(
                 "--obs-bits {b}: ADC resolution must be 1..=16 (0 = unquantised)"
             )));
         }
         if full_scale.len() > MAX_OBS {
-            return Err(HilError::Config(format!(
+            return Err(ConditionsError(format!(
                 "{} observation channels exceed the protocol's {MAX_OBS}",
                 full_scale.len()
             )));
@@ -66,7 +67,7 @@ impl Adc {
                 if r.is_finite() && bits > 0 {
                     Ok(bits)
                 } else {
-                    Err(HilError::Config(format!(
+                    Err(ConditionsError(format!(
                         "observation range {r} must be positive and below 32768"
                     )))
                 }
@@ -86,13 +87,13 @@ impl Adc {
     /// reconstructs them). hil-link's ADC frame has one full scale per frame, so with
     /// per-channel ranges the plant sends the reconstructed levels as Q15.16; both use
     /// [`hil_link::adc`], so the controller sees the same values either way.
-    pub fn sample(&self, x: &[f64]) -> Result<Observation, HilError> {
+    pub fn sample(&self, x: &[f64]) -> Result<Observation, ConditionsError> {
         // f64 → f32 → Q15.16, the in-process fixed-point evaluation's conversion.
         let q = x.iter().map(|&v| q16_bits(v as f32));
         let Some(bits) = self.bits else {
             return Ok(Observation::Q16(q.collect()));
         };
-        let adc = |e| HilError::Config(format!("ADC: {e}"));
+        let adc = |e| ConditionsError(format!("ADC: {e}"));
         let uniform = self.full_scale.windows(2).all(|w| w[0] == w[1]);
         if uniform && let Some(&fs) = self.full_scale.first() {
             let counts = q
@@ -114,6 +115,26 @@ impl Adc {
     }
 }
 
+impl Adc {
+    /// The sensor values the controller reconstructs from `frame`, as f32 (exact: Q15.16 values
+    /// are f32-representable below 2^8 in magnitude, and clipped levels are far below that).
+    pub fn reconstructed(frame: &Observation) -> Result<Vec<f32>, ConditionsError> {
+        let mut bits = heapless::Vec::<i32, { hil_link::MAX_OBS }>::new();
+        frame
+            .to_q16(&mut bits)
+            .map_err(|e| ConditionsError(format!("ADC: {e}")))?;
+        Ok(bits
+            .iter()
+            .map(|&b| Q16::from_bits(b).to_num::<f32>())
+            .collect())
+    }
+
+    /// Whether the converter quantises (else the controller gets Q15.16 of the value as is).
+    pub fn quantises(&self) -> bool {
+        self.bits.is_some()
+    }
+}
+
 /// The actuator stage: signed PWM with `bits` of resolution (sign-magnitude, as an H-bridge
 /// driver), so the centre of the action bounds (the neutral command) is exactly representable.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,11 +146,11 @@ pub struct Pwm {
 
 impl Pwm {
     /// A PWM stage of `bits` (2..=16, `None` = unquantised) over the bounds `low..=high`.
-    pub fn new(bits: Option<u8>, low: &[f32], high: &[f32]) -> Result<Self, HilError> {
+    pub fn new(bits: Option<u8>, low: &[f32], high: &[f32]) -> Result<Self, ConditionsError> {
         if let Some(b) = bits
             && !(2..=16).contains(&b)
         {
-            return Err(HilError::Config(format!(
+            return Err(ConditionsError(format!(
                 "--act-bits {b}: PWM resolution must be 2..=16 (0 = unquantised)"
             )));
         }
@@ -151,6 +172,15 @@ impl Pwm {
     /// The command applied before the controller has answered: the centre of the bounds.
     pub fn neutral(&self) -> Vec<f32> {
         self.centre.iter().map(|&c| c as f32).collect()
+    }
+
+    /// The applied command for an f32 command (the trainer's actor): as is without a PWM
+    /// stage, else through Q15.16 bits exactly as a deployed controller's command.
+    pub fn command_f32(&self, action: &[f32]) -> Vec<f32> {
+        match self.bits {
+            None => action.to_vec(),
+            Some(_) => self.command(&action.iter().map(|&a| q16_bits(a)).collect::<Vec<_>>()),
+        }
     }
 
     /// The applied command for the controller's Q15.16 action bits.
