@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Copies the small, re-aggregatable files of every run of a sweep folder into results/: per run
-# its resolved config.toml, evals.csv, metrics.csv and the sweep markers (sweep.json, done.json);
+# its resolved config.toml, evals.csv, evals-nominal.csv (runs trained under loop conditions),
+# metrics.csv and the sweep markers (sweep.json, done.json);
 # never checkpoints, replay buffers or logs of the process. `host-trainer table` and
 # `host-trainer plot` read the copies as they read the runs.
 #
@@ -14,7 +15,7 @@ for run in "$src"/*/; do
     [[ -f "$run/config.toml" && -f "$run/evals.csv" ]] || continue
     id="$(basename "$run")"
     mkdir -p "$dst/$id"
-    for f in config.toml evals.csv metrics.csv sweep.json done.json; do
+    for f in config.toml evals.csv evals-nominal.csv metrics.csv sweep.json done.json; do
         if [[ -f "$run/$f" ]]; then cp "$run/$f" "$dst/$id/$f.tmp" && mv "$dst/$id/$f.tmp" "$dst/$id/$f"; fi
     done
     n=$((n + 1))

@@ -71,8 +71,9 @@ enum Cmd {
     },
 }
 
+/// What every HIL command runs: a model on a task, a backend, episodes and seeds.
 #[derive(clap::Args)]
-struct RunArgs {
+struct LoopRunArgs {
     /// The exported model (i16 or i8 weights).
     #[arg(long)]
     model: PathBuf,
@@ -86,12 +87,35 @@ struct RunArgs {
     /// Controller backend.
     #[arg(long, value_enum, default_value_t = BackendArg::Host)]
     backend: BackendArg,
-    /// Episodes.
+    /// Episodes (per cell for `robustness`).
     #[arg(long, default_value_t = 5)]
     episodes: usize,
     /// Base seed: episode e uses seed + e.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+}
+
+impl LoopRunArgs {
+    /// The run options of these arguments with firmware-sim's default converters and no faults.
+    fn options(&self) -> RunOptions {
+        let backend = match self.backend {
+            BackendArg::Host => Backend::Host,
+            BackendArg::Qemu => Backend::Qemu,
+        };
+        RunOptions {
+            episodes: self.episodes,
+            seed: self.seed,
+            env: self.env.clone(),
+            allow_env_mismatch: self.allow_env_mismatch,
+            ..RunOptions::new(&self.model, backend)
+        }
+    }
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    common: LoopRunArgs,
     /// ADC resolution in bits, 1..=16; 0 sends unquantised Q15.16 observations.
     #[arg(long, default_value_t = DEFAULT_OBS_BITS)]
     obs_bits: u8,
@@ -121,24 +145,8 @@ struct RunArgs {
 
 #[derive(clap::Args)]
 struct RobustnessArgs {
-    /// The exported model (i16 or i8 weights).
-    #[arg(long)]
-    model: PathBuf,
-    /// Gymnasium task id (default: the task the model records).
-    #[arg(long)]
-    env: Option<String>,
-    /// Run on --env even if the model records that it was trained on another task.
-    #[arg(long)]
-    allow_env_mismatch: bool,
-    /// Controller backend.
-    #[arg(long, value_enum, default_value_t = BackendArg::Host)]
-    backend: BackendArg,
-    /// Episodes per cell (episode e uses seed + e in every cell).
-    #[arg(long, default_value_t = 5)]
-    episodes: usize,
-    /// Base seed.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    common: LoopRunArgs,
     /// Actuation latencies, control periods.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     latency: Vec<usize>,
@@ -181,13 +189,7 @@ enum ShapeArg {
 }
 
 fn run(args: RunArgs) -> Result<()> {
-    let backend = match args.backend {
-        BackendArg::Host => Backend::Host,
-        BackendArg::Qemu => Backend::Qemu,
-    };
     let opts = RunOptions {
-        episodes: args.episodes,
-        seed: args.seed,
         obs_bits: (args.obs_bits != 0).then_some(args.obs_bits),
         obs_range: args.obs_range,
         act_bits: (args.act_bits != 0).then_some(args.act_bits),
@@ -197,9 +199,7 @@ fn run(args: RunArgs) -> Result<()> {
             drop_rate: args.drop_rate,
             corrupt_rate: args.corrupt_rate,
         },
-        env: args.env,
-        allow_env_mismatch: args.allow_env_mismatch,
-        ..RunOptions::new(&args.model, backend)
+        ..args.common.options()
     };
     // Episodes can take minutes under QEMU: one line per finished episode, on stderr so that
     // stdout keeps only the report.
@@ -316,17 +316,9 @@ fn robustness(args: RobustnessArgs) -> Result<()> {
         obs_bits: args.obs_bits,
         act_bits: args.act_bits,
     };
-    let backend = match args.backend {
-        BackendArg::Host => Backend::Host,
-        BackendArg::Qemu => Backend::Qemu,
-    };
     let opts = RunOptions {
-        episodes: args.episodes,
-        seed: args.seed,
         obs_range: args.obs_range,
-        env: args.env,
-        allow_env_mismatch: args.allow_env_mismatch,
-        ..RunOptions::new(&args.model, backend)
+        ..args.common.options()
     };
     let r = robustness::run(&opts, &axes, |i, n, c| {
         eprintln!(

@@ -88,19 +88,24 @@ impl LoopedEnv {
         self.plant = if self.conditions.is_nominal() {
             None
         } else {
-            let e = &*self.env;
-            Some(PlantLoop::new(
-                &self.conditions,
-                e.name(),
-                e.obs_dim(),
-                e.action_low(),
-                e.action_high(),
-                loop_seed,
-            )?)
+            Some(self.plant_loop(loop_seed)?)
         };
         self.history.reset();
         self.sense(&obs)?;
         Ok(&self.input)
+    }
+
+    /// A fresh plant side of an episode seeded `loop_seed`.
+    fn plant_loop(&self, loop_seed: u64) -> Result<PlantLoop> {
+        let e = &*self.env;
+        Ok(PlantLoop::new(
+            &self.conditions,
+            e.name(),
+            e.obs_dim(),
+            e.action_low(),
+            e.action_high(),
+            loop_seed,
+        )?)
     }
 
     fn sense(&mut self, obs: &[f64]) -> Result<()> {
@@ -169,15 +174,7 @@ impl LoopedEnv {
         self.plant = match &saved.plant {
             None => None,
             Some(state) => {
-                let e = &*self.env;
-                let mut p = PlantLoop::new(
-                    &self.conditions,
-                    e.name(),
-                    e.obs_dim(),
-                    e.action_low(),
-                    e.action_high(),
-                    loop_seed,
-                )?;
+                let mut p = self.plant_loop(loop_seed)?;
                 p.restore(state)?;
                 Some(p)
             }

@@ -192,22 +192,25 @@ fn run_loop<A: Actor>(
         conditions: &ideal,
         ..looped
     });
-    let do_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<()> {
-        let (returns, lens) = evaluate(looped, eval_seed, cfg.eval_episodes, &mut |o, a| {
-            a.copy_from_slice(td3.act(o));
-        })?;
-        evals.push(EvalRow::of(step, &returns, &lens));
-        write_atomic(&cfg.out.join(EVALS), evals_csv(evals).as_bytes())?;
-        Ok(())
-    };
-    let do_nominal_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| -> Result<()> {
-        let Some(at) = nominal else { return Ok(()) };
+    let eval_into = |at: EvalLoop<'_>,
+                     file: &str,
+                     td3: &mut Td3<A>,
+                     step: u64,
+                     evals: &mut Vec<EvalRow>|
+     -> Result<()> {
         let (returns, lens) = evaluate(at, eval_seed, cfg.eval_episodes, &mut |o, a| {
             a.copy_from_slice(td3.act(o));
         })?;
         evals.push(EvalRow::of(step, &returns, &lens));
-        write_atomic(&cfg.out.join(EVALS_NOMINAL), evals_csv(evals).as_bytes())?;
+        write_atomic(&cfg.out.join(file), evals_csv(evals).as_bytes())?;
         Ok(())
+    };
+    let do_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| {
+        eval_into(looped, EVALS, td3, step, evals)
+    };
+    let do_nominal_eval = |td3: &mut Td3<A>, step: u64, evals: &mut Vec<EvalRow>| match nominal {
+        Some(at) => eval_into(at, EVALS_NOMINAL, td3, step, evals),
+        None => Ok(()),
     };
     let resumed = ck.is_some();
     let mut st = match ck {
