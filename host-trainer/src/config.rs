@@ -334,10 +334,26 @@ impl TrainConfig {
                 "tau and gamma must lie in [0, 1]".into(),
             ));
         }
-        self.conditions
-            .validate_for_training()
-            .map_err(|e| ConfigError::Invalid(format!("conditions: {e}")))?;
+        self.check_conditions()?;
         self.check_deployable()
+    }
+
+    /// Refuses loop conditions no controller could honour, and converter ranges that do not fit
+    /// the task, before the run starts.
+    fn check_conditions(&self) -> Result<(), ConfigError> {
+        let bad =
+            |e: loop_conditions::ConditionsError| ConfigError::Invalid(format!("conditions: {e}"));
+        self.conditions.validate_for_training().map_err(bad)?;
+        if self.conditions.is_nominal() {
+            return Ok(());
+        }
+        let env = mujoco_tasks::make(&self.env).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        let ranges = self
+            .conditions
+            .obs_ranges(env.name(), env.obs_dim())
+            .map_err(bad)?;
+        loop_conditions::Adc::new(self.conditions.obs_bits, &ranges).map_err(bad)?;
+        Ok(())
     }
 
     /// Commands of history the actor keeps as input (the loop's latency).

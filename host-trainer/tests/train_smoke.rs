@@ -304,5 +304,14 @@ fn loop_settings_a_controller_cannot_honour_are_refused_at_start() {
     };
     let err = train(&cfg, &ctl(&stop, None)).unwrap_err().to_string();
     assert!(err.contains("snn_core::MAX_HISTORY"), "{err}");
+    let ranges = TrainConfig {
+        conditions: loop_conditions::LoopConditions {
+            obs_range: Some(vec![1.0, 2.0]),
+            ..Default::default()
+        },
+        ..cfg
+    };
+    let err = train(&ranges, &ctl(&stop, None)).unwrap_err().to_string();
+    assert!(err.contains("--obs-range has 2 values for 11"), "{err}");
     assert!(!dir.exists(), "nothing written for a refused run");
 }
