@@ -4,11 +4,12 @@
 //! every reader must still read them and give `NAME.json`; the writer's version-2 files are
 //! pinned against them byte for byte. `lif_i16_v2.snn` is lif_i16 written with a provenance
 //! record. The version-3 files (`mdc_i16`, `ilc_i16`, `mem_i8`) are the baselines'
-//! architectures, written by the writer and pinned with their vectors. The same files and
+//! architectures, written by the writer and pinned with their vectors; `hist_i16` (version 4)
+//! pins the loop record of a model with a command history. The same files and
 //! expectations check the firmware bit for bit. Regenerate (only after an intended change of the
 //! format or the arithmetic) with `SNN_BLESS=1 cargo test -p snn-core --test golden`: that
 //! rewrites the `.json` vectors from the version-1 fixtures (which stay as they are), and
-//! `lif_i16_v2.snn` and the version-3 files and vectors from the writer.
+//! `lif_i16_v2.snn` and the version-3 and -4 files and vectors from the writer.
 
 mod common;
 
@@ -16,11 +17,11 @@ use common::{random_obs, random_spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use snn_core::model::{ARCH_FORMAT_VERSION, BLOB_ALIGN, PREAMBLE_LEN};
+use snn_core::model::{ARCH_FORMAT_VERSION, BLOB_ALIGN, FORMAT_VERSION, PREAMBLE_LEN};
 use snn_core::neuron::DnThetaUSign;
 use snn_core::{
-    AlignedBuf, Architecture, Counters, Decoder, Encoder, FixedActor, FixedPath, NeuronKind,
-    Provenance, Q16, WeightFormat, Workspace, crc32, with_architecture,
+    AlignedBuf, Architecture, Counters, Decoder, Encoder, FixedActor, FixedPath, LoopRecord,
+    NeuronKind, Provenance, Q16, WeightFormat, Workspace, crc32, with_architecture,
 };
 use std::path::PathBuf;
 
@@ -40,7 +41,7 @@ fn run(bytes: &[u8], seed: u64) -> Value {
     let buf = AlignedBuf::new(bytes);
     let model = buf.model().unwrap();
     let actor = FixedActor::new(&model).unwrap();
-    let mut ws = Workspace::<FixedPath, 600, 64>::new();
+    let mut ws = Workspace::<FixedPath, 600, 128>::new();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (obs_dim, act_dim) = (model.header.obs_dim as usize, model.header.act_dim as usize);
     let mut cases = Vec::new();
@@ -262,11 +263,30 @@ fn v3_cases() -> [(&'static str, snn_core::ModelSpec, WeightFormat); 3] {
     ]
 }
 
+/// The version-4 golden: a LIF actor keeping two commands of history (4 sensor values + 2 × 2
+/// commands at its input), with the conditions it was trained for recorded.
+fn v4_cases() -> [(&'static str, snn_core::ModelSpec, WeightFormat); 1] {
+    let mut hist = random_spec(107, NeuronKind::Lif, 4 + 2 * 2, 2, &[32, 24], 2.0);
+    hist.control = LoopRecord {
+        history: 2,
+        latency: 2,
+        latency_min: 1,
+        obs_bits: 12,
+        act_bits: 12,
+        noise: 0.01,
+        drop_rate: 0.05,
+        corrupt_rate: 0.05,
+    };
+    [("hist_i16", hist, WeightFormat::I16)]
+}
+
 #[test]
-fn version_3_goldens_are_what_the_writer_gives_and_run_as_recorded() {
-    for (name, spec, format) in v3_cases() {
+fn version_3_and_4_goldens_are_what_the_writer_gives_and_run_as_recorded() {
+    let v3 = v3_cases().map(|c| (c, ARCH_FORMAT_VERSION));
+    let v4 = v4_cases().map(|c| (c, FORMAT_VERSION));
+    for ((name, spec, format), version) in v3.into_iter().chain(v4) {
         let bytes = spec.to_bytes(format).unwrap();
-        assert_eq!(u16_at(&bytes, 4), ARCH_FORMAT_VERSION, "{name}");
+        assert_eq!(u16_at(&bytes, 4), version, "{name}");
         let got = run(&bytes, 42);
         if bless() {
             std::fs::write(dir().join(format!("{name}.snn")), &bytes).unwrap();

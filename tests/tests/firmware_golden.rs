@@ -2,7 +2,8 @@
 //!
 //! One firmware instance serves all the golden models: lif_i16 (format version 1) is embedded at
 //! build time, the others are uploaded over the link, lif_i16_v2 as a version-2 file and the
-//! baselines' architectures (mdc_i16, ilc_i16, mem_i8) as version-3 files.
+//! baselines' architectures (mdc_i16, ilc_i16, mem_i8) as version-3 files, hist_i16 (a command
+//! history) as a version-4 file.
 
 use firmware_sim::{Controller, QemuConfig, QemuMcu};
 use hil_link::{McuState, Observation, Propagation};
@@ -34,7 +35,10 @@ fn start() -> QemuMcu {
     QemuMcu::start(&config).unwrap_or_else(|e| panic!("starting the firmware under QEMU: {e}"))
 }
 
+/// Every case through `Bench` on both kernels and, for models without a command history (whose
+/// sensor frame is the whole input), through `Sense` too.
 fn check(mcu: &mut QemuMcu, name: &str, cases: &[Value]) {
+    let sensor_dim = mcu.status().unwrap().obs_dim as usize;
     for (i, case) in cases.iter().enumerate() {
         let obs: Vec<i32> = ints(&case["obs_bits"]);
         for kernel in [Propagation::Event, Propagation::Dense] {
@@ -52,6 +56,9 @@ fn check(mcu: &mut QemuMcu, name: &str, cases: &[Value]) {
                 "{what}: output counts"
             );
             assert_eq!(got.sops, case["sops"].as_u64().unwrap(), "{what}: sops");
+        }
+        if obs.len() != sensor_dim {
+            continue;
         }
         // The control-loop frame runs the same inference.
         let step = mcu
@@ -80,10 +87,10 @@ fn firmware_matches_golden_vectors_of_every_model() {
         "the ELF embeds lif_i16"
     );
     check(&mut mcu, "lif_i16 (embedded)", &cases);
-    // Then the version-3 models: the baselines' architectures (current encoder, intra-layer
-    // connections, membrane decoders).
+    // Then the others, the version-3 models (the baselines' architectures: current encoder,
+    // intra-layer connections, membrane decoders) and the version-4 one (a command history).
     for name in [
-        "clif_i16", "dn_i16", "lif_i8", "lif_i16", "mdc_i16", "ilc_i16", "mem_i8",
+        "clif_i16", "dn_i16", "lif_i8", "lif_i16", "mdc_i16", "ilc_i16", "mem_i8", "hist_i16",
     ] {
         let (model, cases) = golden(name);
         let status = mcu.load_model(&model).unwrap();
