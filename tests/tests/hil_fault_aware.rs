@@ -8,13 +8,15 @@ use std::path::PathBuf;
 
 /// Episodes run (seeds 0..EPISODES); a good actor runs the full 1000 steps each.
 const EPISODES: usize = 2;
+/// The fault-aware actors shipped so far (drops and faults join when their runs reach the goal,
+/// docs/RESULTS.md, issue 14).
+const SHIPPED: &[&str] = &["latency1"];
 /// The goal of issue 14, which the recorded 10-episode QEMU returns meet.
 const FLOOR: f64 = 9000.0;
 
 #[test]
 fn hil_fault_aware_idp_actors_keep_their_return_in_their_loop() {
-    // drops and faults join when their runs reach the goal (docs/RESULTS.md, issue 14).
-    for name in ["latency1"] {
+    for name in SHIPPED {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join(format!("../models/pt-lif-idp-{name}.snn"));
         let bytes = std::fs::read(&path)
@@ -23,7 +25,10 @@ fn hil_fault_aware_idp_actors_keep_their_return_in_their_loop() {
         let model = buf.model().expect("a valid model");
         let c = model.control;
         assert_eq!((c.obs_bits, c.act_bits), (12, 12), "{name}");
-        assert_eq!(c.history, c.latency, "{name}: one command of history per period of delay");
+        assert_eq!(
+            c.history, c.latency,
+            "{name}: one command of history per period of delay"
+        );
         let opts = RunOptions {
             episodes: EPISODES,
             latency: c.latency as usize,
