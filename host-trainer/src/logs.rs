@@ -19,13 +19,11 @@ pub struct EvalRow {
 impl EvalRow {
     /// The row of an evaluation at `step` with these episode returns and lengths.
     pub fn of(step: u64, returns: &[f64], lens: &[usize]) -> Self {
-        let n = returns.len().max(1) as f64;
-        let m = returns.iter().sum::<f64>() / n;
-        let v = returns.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+        let (return_mean, return_std) = crate::evaluate::mean_std(returns);
         EvalRow {
             step,
-            return_mean: m,
-            return_std: v.sqrt(),
+            return_mean,
+            return_std,
             episode_len_mean: lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64,
         }
     }
