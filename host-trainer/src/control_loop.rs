@@ -36,15 +36,6 @@ pub struct LoopedEnv {
     delivered: bool,
 }
 
-/// One period's outcome.
-pub struct Period {
-    /// The env's step.
-    pub step: StepResult,
-    /// The command that took this period's slot: the one issued, or the last one again when the
-    /// frame never reached the controller (what the replay buffer stores as the action).
-    pub executed: Vec<f32>,
-}
-
 impl LoopedEnv {
     /// `env_name` behind `conditions`, the actor keeping `history` commands.
     pub fn new(env_name: &str, conditions: &LoopConditions, history: usize) -> Result<Self> {
@@ -126,17 +117,18 @@ impl LoopedEnv {
 
     /// Ends the period: `command` is the controller's answer (ignored if the frame was not
     /// delivered); steps the env with the command the plant applies and senses the next period.
-    pub fn step(&mut self, command: &[f32]) -> Result<Period> {
+    pub fn step(&mut self, command: &[f32]) -> Result<StepResult> {
+        let held;
         let executed = if self.delivered {
             self.history.push(command);
-            command.to_vec()
+            command
         } else {
-            let last = self.history.last().to_vec();
+            held = self.history.last().to_vec();
             self.history.hold(1);
-            last
+            &held
         };
         let applied = match self.plant.as_mut() {
-            None => executed.clone(),
+            None => executed.to_vec(),
             Some(p) => {
                 let c = self.delivered.then(|| p.pwm().command_f32(command));
                 p.actuate(c).to_vec()
@@ -145,7 +137,7 @@ impl LoopedEnv {
         let step = self.env.step(&applied)?;
         // Also after the last step: the replay buffer stores the next input of every transition.
         self.sense(&step.obs)?;
-        Ok(Period { step, executed })
+        Ok(step)
     }
 
     /// The state to continue the current episode from, with the env's own.

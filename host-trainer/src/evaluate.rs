@@ -55,7 +55,7 @@ pub fn evaluate(
             if env.delivered() {
                 policy(env.input(), &mut act);
             }
-            let r = env.step(&act)?.step;
+            let r = env.step(&act)?;
             ret += r.reward;
             len += 1;
             if r.terminated || r.truncated {

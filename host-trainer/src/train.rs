@@ -295,28 +295,29 @@ fn run_loop<A: Actor>(
             episode_steps = 0;
         }
         let step_start = Instant::now();
-        // A period whose sensor frame is lost gets no command: nothing is drawn for it.
-        if env.delivered() {
-            if st.t < cfg.start_steps {
-                for (d, a) in action.iter_mut().enumerate() {
-                    *a = st.rng.random_range(low[d]..=high[d]);
-                }
-            } else {
-                let a = td3.act(&obs);
-                for (d, (x, &y)) in action.iter_mut().zip(a).enumerate() {
-                    let eps: f32 = StandardNormal.sample(&mut st.rng);
-                    *x = (y + eps * max_action[d] * cfg.expl_noise).clamp(low[d], high[d]);
-                }
+        // The action is drawn and stored even in a period whose frame is lost, where the plant
+        // holds its last command instead: a lost frame is then the env's randomness, the held
+        // command is in the input (`LoopConditions::history`), and the critics' targets, which
+        // assume the next action is the actor's, learn the value of a loop that loses frames.
+        // Storing the held command instead teaches the value of the ideal loop.
+        if st.t < cfg.start_steps {
+            for (d, a) in action.iter_mut().enumerate() {
+                *a = st.rng.random_range(low[d]..=high[d]);
+            }
+        } else {
+            let a = td3.act(&obs);
+            for (d, (x, &y)) in action.iter_mut().zip(a).enumerate() {
+                let eps: f32 = StandardNormal.sample(&mut st.rng);
+                *x = (y + eps * max_action[d] * cfg.expl_noise).clamp(low[d], high[d]);
             }
         }
-        let period = env.step(&action)?;
-        let r = &period.step;
+        let r = &env.step(&action)?;
         episode_steps += 1;
         // sfujim: a time-limit end is stored as not-done, even if it coincides with termination.
         let done = r.terminated || r.truncated;
         st.replay.push(
             &obs,
-            &period.executed,
+            &action,
             r.reward as f32,
             env.input(),
             done && episode_steps < max_steps,

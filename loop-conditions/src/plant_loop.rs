@@ -103,9 +103,15 @@ impl LoopConditions {
         *self == LoopConditions::default()
     }
 
-    /// Commands an actor trained for this loop keeps as input: the largest latency.
+    /// Commands an actor trained for this loop keeps as input: the largest latency, and at least
+    /// one where frames can be lost, since then the command the plant holds is part of the state.
     pub fn history(&self) -> usize {
-        self.latency
+        let loses_frames = self.faults.drop_rate > 0.0 || self.faults.corrupt_rate > 0.0;
+        if loses_frames {
+            self.latency.max(1)
+        } else {
+            self.latency
+        }
     }
 
     /// Checks everything a plant can check without a task (ranges, rates, bits).
