@@ -11,6 +11,9 @@ pub enum Cost {
     Instructions(u64),
     /// Wall-clock nanoseconds of the in-process inference.
     HostNanos(u64),
+    /// Core-clock ticks a board measured (its DWT cycle counter, or SysTick; see
+    /// [`Status::tick_source`] and [`Status::core_hz`]).
+    CoreTicks(u64),
 }
 
 /// The result of one inference, whichever backend ran it.
@@ -31,6 +34,17 @@ pub struct Inference {
 /// Why a controller could not answer.
 #[derive(Debug, thiserror::Error)]
 pub enum ControllerError {
+    /// The link's other end hung up (the firmware closed it, or a serial device went away).
+    #[error("the link was closed by the other end")]
+    LinkClosed,
+    /// A serial port could not be used.
+    #[error("serial port {path}: {reason}")]
+    Serial {
+        /// The device.
+        path: PathBuf,
+        /// What is wrong with it, and what to do.
+        reason: String,
+    },
     /// A tool or file the QEMU backend needs is not there.
     #[error("{what} not found at {path}: run ./scripts/setup.sh")]
     Missing {

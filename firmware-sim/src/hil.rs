@@ -13,6 +13,7 @@
 use crate::controller::{Controller, ControllerError, Cost};
 use crate::footprint::FootprintError;
 use crate::qemu::QemuMcu;
+use crate::serial::SerialMcu;
 use hil_link::{Activity, Actuation, MAX_FRAME, MAX_RAW, REJECTED_SEQ, Request, Response};
 use loop_conditions::{
     Adc, ConditionsError, FaultConfig, LoopConditions, PlantLoop, Pwm, WireFate, corrupt,
@@ -106,14 +107,42 @@ pub trait Link {
     fn exchange(&mut self, frame: &[u8]) -> Result<Reply, ControllerError>;
 }
 
-impl Link for QemuMcu {
+/// A firmware reached over a [`crate::link::FrameLink`] (QEMU, a serial port).
+pub trait FramePeer {
+    /// Sends `frame` as it is and returns the next reply with its sequence number.
+    fn send_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError>;
+    /// Reply bytes received so far.
+    fn bytes_received(&self) -> u64;
+}
+
+impl FramePeer for QemuMcu {
+    fn send_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError> {
+        self.transact_frame(frame)
+    }
+
+    fn bytes_received(&self) -> u64 {
+        self.stats().bytes_received
+    }
+}
+
+impl FramePeer for SerialMcu {
+    fn send_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError> {
+        self.transact_frame(frame)
+    }
+
+    fn bytes_received(&self) -> u64 {
+        self.stats().bytes_received
+    }
+}
+
+impl<P: FramePeer> Link for P {
     fn exchange(&mut self, frame: &[u8]) -> Result<Reply, ControllerError> {
-        let before = self.stats().bytes_received;
-        let (seq, response) = self.transact_frame(frame)?;
+        let before = self.bytes_received();
+        let (seq, response) = self.send_frame(frame)?;
         Ok(Reply {
             seq,
             response,
-            bytes: self.stats().bytes_received - before,
+            bytes: self.bytes_received() - before,
             host_nanos: None,
         })
     }
@@ -270,10 +299,11 @@ pub struct Episode {
     pub spikes: Vec<u64>,
     /// Synaptic operations summed over the inferences.
     pub sops: u64,
-    /// Guest instructions summed over the inferences (QEMU backend).
-    pub instructions: u64,
-    /// Largest per-inference instruction count (QEMU backend).
-    pub max_instructions: u64,
+    /// Core-clock ticks the controller measured, summed over the inferences (firmware
+    /// backends; under QEMU ×[`crate::qemu::INSNS_PER_TICK`] = guest instructions).
+    pub ticks: u64,
+    /// Largest per-inference tick count (firmware backends).
+    pub max_ticks: u64,
     /// Host nanoseconds summed over the inferences (in-process backend).
     pub host_nanos: u64,
     /// Every step, when recording was asked for.
@@ -391,9 +421,8 @@ impl Hil {
                         for (s, &x) in ep.spikes.iter_mut().zip(&a.activity.spikes) {
                             *s += x as u64;
                         }
-                        let insns = a.activity.ticks * crate::qemu::INSNS_PER_TICK;
-                        ep.instructions += insns;
-                        ep.max_instructions = ep.max_instructions.max(insns);
+                        ep.ticks += a.activity.ticks;
+                        ep.max_ticks = ep.max_ticks.max(a.activity.ticks);
                         ep.host_nanos += reply.host_nanos.unwrap_or(0);
                         Some(plant.pwm().command(&a.action))
                     }

@@ -3,7 +3,7 @@
 use crate::controller::{Controller, ControllerError, Cost, Inference};
 use hil_link::{
     ControlState, ControllerWorkspace, FirmwareError, InferFault, MAX_OBS, McuState, ModelFault,
-    Observation, PROTOCOL_VERSION, Propagation, Status,
+    Observation, PROTOCOL_VERSION, Propagation, Status, TickSource,
 };
 use snn_core::{AlignedBuf, Counters, FixedActor, Q16};
 use std::time::Instant;
@@ -76,6 +76,9 @@ impl Controller for HostMcu {
             model_len: bytes.len() as u32,
             upload_capacity: u32::MAX,
             rejected_frames: 0,
+            // In process there is no core clock: inference time is wall-clock nanoseconds.
+            tick_source: TickSource::SysTick,
+            core_hz: 0,
         })
     }
 

@@ -15,12 +15,16 @@ pub mod footprint;
 pub mod heatmap;
 pub mod hil;
 pub mod host;
+pub mod link;
 pub mod qemu;
 pub mod report;
 pub mod robustness;
+pub mod serial;
 
 pub use controller::{Controller, ControllerError, Cost, Inference};
 pub use hil::{Hil, HilConfig, HilError, InProcessLink, Link};
 pub use host::HostMcu;
-pub use qemu::{LinkStats, QemuConfig, QemuMcu};
+pub use link::{FrameLink, LinkStats};
+pub use qemu::{QemuConfig, QemuLink, QemuMcu, QemuProcess};
 pub use report::{Backend, RunOptions, RunReport};
+pub use serial::{SerialMcu, SerialPort};

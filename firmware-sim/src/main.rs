@@ -2,14 +2,15 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::bench::{self, HIDDEN};
-use firmware_sim::qemu::QemuConfig;
+use firmware_sim::qemu::{QemuConfig, QemuLink};
 use firmware_sim::report::{
-    self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, FootprintReport, RunOptions,
+    self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, FootprintReport, RunOptions, SerialOptions,
 };
 use firmware_sim::robustness;
 use hil_link::Quant;
 use loop_conditions::FaultConfig;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(about = "Hardware-in-the-loop simulation of the exported spiking actor")]
@@ -87,6 +88,18 @@ struct LoopRunArgs {
     /// Controller backend.
     #[arg(long, value_enum, default_value_t = BackendArg::Host)]
     backend: BackendArg,
+    /// Serial device of the `serial` backend (a board's `/dev/ttyACM0`, or a pty).
+    #[arg(long, required_if_eq("backend", "serial"))]
+    port: Option<PathBuf>,
+    /// Baud rate of the `serial` backend (the firmware's UART runs at 115200).
+    #[arg(long, default_value_t = firmware_sim::serial::DEFAULT_BAUD)]
+    baud: u32,
+    /// Longest wait for one reply from a firmware backend, in milliseconds.
+    #[arg(long, default_value_t = 5000)]
+    timeout_ms: u64,
+    /// The QEMU backend's link to the firmware: semihosting FIFOs or the board's UART (a pty).
+    #[arg(long, value_enum, default_value_t = QemuLinkArg::Semihosting)]
+    qemu_link: QemuLinkArg,
     /// Episodes (per cell for `robustness`).
     #[arg(long, default_value_t = 5)]
     episodes: usize,
@@ -97,18 +110,39 @@ struct LoopRunArgs {
 
 impl LoopRunArgs {
     /// The run options of these arguments with firmware-sim's default converters and no faults.
-    fn options(&self) -> RunOptions {
+    fn options(&self) -> Result<RunOptions> {
         let backend = match self.backend {
             BackendArg::Host => Backend::Host,
             BackendArg::Qemu => Backend::Qemu,
+            BackendArg::Serial => Backend::Serial,
         };
-        RunOptions {
+        let timeout = Duration::from_millis(self.timeout_ms);
+        let qemu = match (self.backend, self.qemu_link) {
+            (BackendArg::Qemu, QemuLinkArg::Uart) => Some(QemuConfig {
+                link: QemuLink::Uart,
+                timeout,
+                ..QemuConfig::locate()?
+            }),
+            (BackendArg::Qemu, QemuLinkArg::Semihosting) => Some(QemuConfig {
+                timeout,
+                ..QemuConfig::locate()?
+            }),
+            _ => None,
+        };
+        let serial = self.port.as_ref().map(|port| SerialOptions {
+            port: port.clone(),
+            baud: self.baud,
+            timeout,
+        });
+        Ok(RunOptions {
             episodes: self.episodes,
             seed: self.seed,
             env: self.env.clone(),
             allow_env_mismatch: self.allow_env_mismatch,
+            qemu,
+            serial,
             ..RunOptions::new(&self.model, backend)
-        }
+        })
     }
 }
 
@@ -180,6 +214,13 @@ struct RobustnessArgs {
 enum BackendArg {
     Host,
     Qemu,
+    Serial,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum QemuLinkArg {
+    Semihosting,
+    Uart,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -199,7 +240,7 @@ fn run(args: RunArgs) -> Result<()> {
             drop_rate: args.drop_rate,
             corrupt_rate: args.corrupt_rate,
         },
-        ..args.common.options()
+        ..args.common.options()?
     };
     // Episodes can take minutes under QEMU: one line per finished episode, on stderr so that
     // stdout keeps only the report.
@@ -260,6 +301,15 @@ fn run(args: RunArgs) -> Result<()> {
         (_, Some(ns)) => println!("per inference: {:.1} µs host time", ns / 1000.0),
         _ => {}
     }
+    if let (Some(t), Some(c)) = (p.core_ticks, p.clock) {
+        println!(
+            "per inference: {t:.0} core-clock ticks ({:?}, max {}), {:.1} µs at {} Hz",
+            c.tick_source,
+            p.max_core_ticks.unwrap_or(0),
+            c.mean_us,
+            c.core_hz
+        );
+    }
     println!(
         "per inference: spikes {:?}, {:.0} SOPs, {:.2} nJ (dense ANN of the same shape {:.2} nJ)",
         p.spikes
@@ -318,7 +368,7 @@ fn robustness(args: RobustnessArgs) -> Result<()> {
     };
     let opts = RunOptions {
         obs_range: args.obs_range,
-        ..args.common.options()
+        ..args.common.options()?
     };
     let r = robustness::run(&opts, &axes, |i, n, c| {
         eprintln!(

@@ -1,19 +1,20 @@
-//! The QEMU backend: the Cortex-M4F firmware on `mps2-an386`, linked by two host FIFOs.
+//! The QEMU backend: the Cortex-M4F firmware on `mps2-an386`, linked by two host FIFOs or by
+//! its UART.
 //!
-//! The firmware opens `to-mcu.fifo` (requests) and `from-mcu.fifo` (replies) through semihosting,
-//! relative to QEMU's working directory, which is a fresh temporary directory per instance. Every
-//! wait on the firmware has a deadline, so a hung or dead firmware is an error, never a hang.
+//! Over [`QemuLink::Semihosting`] the firmware opens `to-mcu.fifo` (requests) and
+//! `from-mcu.fifo` (replies) through semihosting, relative to QEMU's working directory, which is
+//! a fresh temporary directory per instance. Over [`QemuLink::Uart`] QEMU exposes the board's
+//! UART0 as a pty, which the host opens as a serial port ([`crate::serial`]), as it would a
+//! board's. Every wait on the firmware has a deadline, so a hung or dead firmware is an error,
+//! never a hang.
 
 use crate::controller::{Controller, ControllerError, Cost, Inference};
-use hil_link::{
-    FrameReader, MAX_CHUNK, MAX_FRAME, MAX_OBS, MAX_RAW, Observation, Propagation, REJECTED_SEQ,
-    Request, Response, Scanned, Status,
-};
-use std::collections::VecDeque;
+use crate::link::{FrameLink, LinkStats, io};
+use crate::serial::SerialPort;
+use hil_link::{Observation, Propagation, Request, Response, Status};
 use std::ffi::CString;
 use std::fs::{File, OpenOptions};
-use std::io::{ErrorKind, Read, Write};
-use std::os::fd::AsRawFd;
+use std::io::ErrorKind;
 use std::os::unix::ffi::OsStrExt;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
@@ -36,6 +37,18 @@ pub struct QemuConfig {
     pub timeout: Duration,
     /// Longest wait for the firmware to open the link after QEMU starts.
     pub startup_timeout: Duration,
+    /// Which of the firmware's links the host talks over.
+    pub link: QemuLink,
+}
+
+/// The byte link between the host and the firmware under QEMU (one ELF serves both).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum QemuLink {
+    /// Two host FIFOs opened by the firmware through semihosting.
+    #[default]
+    Semihosting,
+    /// The board's UART0 as a host pty, driven by the firmware's CMSDK UART driver.
+    Uart,
 }
 
 impl QemuConfig {
@@ -78,6 +91,7 @@ impl QemuConfig {
             elf,
             timeout: Duration::from_secs(5),
             startup_timeout: Duration::from_secs(5),
+            link: QemuLink::Semihosting,
         })
     }
 }
@@ -94,38 +108,15 @@ fn find_on_path(name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
-/// Traffic on one link.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct LinkStats {
-    /// Request frames sent.
-    pub frames_sent: u64,
-    /// Bytes sent, delimiters included.
-    pub bytes_sent: u64,
-    /// Reply frames received.
-    pub frames_received: u64,
-    /// Bytes received.
-    pub bytes_received: u64,
-    /// Reply frames that failed the checks.
-    pub rejected_replies: u64,
-    /// Replies to earlier requests, skipped (they arrive after a timeout).
-    pub stale_replies: u64,
-}
-
 /// The firmware running under QEMU; QEMU is killed when this is dropped.
 pub struct QemuMcu {
-    child: Child,
-    dir: tempfile::TempDir,
-    tx: Option<File>,
-    rx: File,
-    reader: FrameReader<MAX_FRAME>,
-    pending: VecDeque<u8>,
-    seq: u16,
-    timeout: Duration,
-    stats: LinkStats,
+    qemu: QemuProcess,
+    link: FrameLink,
 }
 
-fn io(context: &'static str) -> impl FnOnce(std::io::Error) -> ControllerError {
-    move |source| ControllerError::Io { context, source }
+/// The ticks the firmware reports under QEMU, as guest instructions.
+fn instructions(ticks: u64) -> Cost {
+    Cost::Instructions(ticks * INSNS_PER_TICK)
 }
 
 fn mkfifo(path: &Path) -> Result<(), ControllerError> {
@@ -140,35 +131,164 @@ fn mkfifo(path: &Path) -> Result<(), ControllerError> {
     Ok(())
 }
 
-/// Waits until `file` is ready for `events` or `deadline` passes; returns the revents.
-fn poll(file: &File, events: libc::c_short, deadline: Instant) -> Result<libc::c_short, ()> {
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return Err(());
-        }
-        let mut fd = libc::pollfd {
-            fd: file.as_raw_fd(),
-            events,
-            revents: 0,
+/// A running `qemu-system-arm` on the firmware, in its own temporary directory; killed on drop.
+pub struct QemuProcess {
+    child: Child,
+    dir: tempfile::TempDir,
+}
+
+impl QemuProcess {
+    /// Starts QEMU on `config.elf` with the firmware's `link` (the FIFOs must already exist in
+    /// `dir` for [`QemuLink::Semihosting`]).
+    fn spawn(config: &QemuConfig, dir: tempfile::TempDir) -> Result<Self, ControllerError> {
+        let log = File::create(dir.path().join("qemu.log")).map_err(io("QEMU log"))?;
+        let log2 = log.try_clone().map_err(io("QEMU log"))?;
+        let mut cmd = Command::new(&config.qemu);
+        cmd.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+            .args(["-display", "none", "-monitor", "none"]);
+        match config.link {
+            QemuLink::Semihosting => cmd
+                .args(["-serial", "none"])
+                .args(["-semihosting-config", "enable=on,target=native"]),
+            // Without FIFOs in its working directory the firmware serves its UART (its main.rs).
+            QemuLink::Uart => cmd
+                .args(["-serial", "pty"])
+                .args(["-semihosting-config", "enable=on,target=native"]),
         };
-        let ms = left.as_millis().clamp(1, i32::MAX as u128) as libc::c_int;
-        // SAFETY: one valid pollfd.
-        let n = unsafe { libc::poll(&mut fd, 1, ms) };
-        if n > 0 {
-            return Ok(fd.revents);
-        }
-        // n == 0 is a timeout (checked at the top); n < 0 is EINTR, retried.
+        let child = cmd
+            .args(["-icount", "shift=0,align=off,sleep=off"])
+            .arg("-kernel")
+            .arg(&config.elf)
+            .current_dir(dir.path())
+            .stdin(Stdio::null())
+            .stdout(log)
+            .stderr(log2)
+            .spawn()
+            .map_err(io("spawn qemu-system-arm"))?;
+        Ok(QemuProcess { child, dir })
     }
+
+    /// Starts QEMU with the firmware on its UART and returns once the pty exists.
+    pub fn start_uart(config: &QemuConfig) -> Result<(Self, PathBuf), ControllerError> {
+        let dir = temp_dir()?;
+        let config = QemuConfig {
+            link: QemuLink::Uart,
+            ..config.clone()
+        };
+        let mut qemu = QemuProcess::spawn(&config, dir)?;
+        let deadline = Instant::now() + config.startup_timeout;
+        loop {
+            // QEMU names the pty on stderr: "char device redirected to /dev/pts/N (label serial0)".
+            if let Some(pty) = qemu.log().lines().find_map(|l| {
+                l.split_once("redirected to ")
+                    .and_then(|(_, rest)| rest.split_whitespace().next())
+                    .map(PathBuf::from)
+            }) {
+                return Ok((qemu, pty));
+            }
+            qemu.check_alive()?;
+            if Instant::now() >= deadline {
+                return Err(ControllerError::Startup {
+                    after: config.startup_timeout,
+                    log: qemu.log(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// QEMU's process id (for fault-injection tests that stop or kill it).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// QEMU's output (semihosting console and errors) so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(self.dir.path().join("qemu.log")).unwrap_or_default()
+    }
+
+    /// An error if QEMU has exited.
+    fn check_alive(&mut self) -> Result<(), ControllerError> {
+        match self.child.try_wait().map_err(io("wait for QEMU"))? {
+            Some(status) => Err(ControllerError::Exited {
+                status: status.to_string(),
+                log: self.log(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// The error to report once the link has failed: QEMU's exit if it has exited.
+    fn dead(&mut self, otherwise: ControllerError) -> ControllerError {
+        let closed = matches!(otherwise, ControllerError::LinkClosed);
+        if !closed && !matches!(otherwise, ControllerError::Timeout { .. }) {
+            return otherwise;
+        }
+        // Give a QEMU that is exiting a moment to be reaped, so the cause is reported.
+        for _ in 0..20 {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return ControllerError::Exited {
+                    status: status.to_string(),
+                    log: self.log(),
+                };
+            }
+            if !closed {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        match closed {
+            true => ControllerError::Exited {
+                status: "link closed".into(),
+                log: String::new(),
+            },
+            false => otherwise,
+        }
+    }
+}
+
+impl Drop for QemuProcess {
+    fn drop(&mut self) {
+        // A firmware whose request FIFO was closed exits on its own; kill is the fallback.
+        for _ in 0..10 {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn temp_dir() -> Result<tempfile::TempDir, ControllerError> {
+    tempfile::Builder::new()
+        .prefix("hil-qemu-")
+        .tempdir()
+        .map_err(io("temporary directory"))
 }
 
 impl QemuMcu {
     /// Starts QEMU on the firmware and waits until the link is open and the firmware answers.
     pub fn start(config: &QemuConfig) -> Result<Self, ControllerError> {
-        let dir = tempfile::Builder::new()
-            .prefix("hil-qemu-")
-            .tempdir()
-            .map_err(io("temporary directory"))?;
+        let mut mcu = match config.link {
+            QemuLink::Semihosting => Self::start_fifos(config)?,
+            QemuLink::Uart => {
+                let (qemu, pty) = QemuProcess::start_uart(config)?;
+                let port = SerialPort::open(&pty, crate::serial::DEFAULT_BAUD)?;
+                let link = port.into_link(config.timeout, instructions)?;
+                QemuMcu { qemu, link }
+            }
+        };
+        // A firmware that refused its model still answers, with error frames: the link is up.
+        match mcu.status() {
+            Ok(_) | Err(ControllerError::Firmware(_)) => Ok(mcu),
+            Err(e) => Err(e),
+        }
+    }
+
+    fn start_fifos(config: &QemuConfig) -> Result<Self, ControllerError> {
+        let dir = temp_dir()?;
         let to_mcu = dir.path().join("to-mcu.fifo");
         let from_mcu = dir.path().join("from-mcu.fifo");
         mkfifo(&to_mcu)?;
@@ -179,251 +299,91 @@ impl QemuMcu {
             .custom_flags(libc::O_NONBLOCK)
             .open(&from_mcu)
             .map_err(io("open from-mcu.fifo"))?;
-        let log = File::create(dir.path().join("qemu.log")).map_err(io("QEMU log"))?;
-        let log2 = log.try_clone().map_err(io("QEMU log"))?;
-        let child = Command::new(&config.qemu)
-            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-            .args(["-display", "none", "-monitor", "none", "-serial", "none"])
-            .args(["-semihosting-config", "enable=on,target=native"])
-            .args(["-icount", "shift=0,align=off,sleep=off"])
-            .arg("-kernel")
-            .arg(&config.elf)
-            .current_dir(dir.path())
-            .stdin(Stdio::null())
-            .stdout(log)
-            .stderr(log2)
-            .spawn()
-            .map_err(io("spawn qemu-system-arm"))?;
-        let mut mcu = QemuMcu {
-            child,
-            dir,
-            tx: None,
-            rx,
-            reader: FrameReader::new(),
-            pending: VecDeque::new(),
-            seq: 0,
-            timeout: config.timeout,
-            stats: LinkStats::default(),
-        };
+        let mut qemu = QemuProcess::spawn(config, dir)?;
         let deadline = Instant::now() + config.startup_timeout;
-        loop {
+        let tx = loop {
             // ENXIO until the firmware has opened the read end of to-mcu.fifo.
             match OpenOptions::new()
                 .write(true)
                 .custom_flags(libc::O_NONBLOCK)
                 .open(&to_mcu)
             {
-                Ok(f) => {
-                    mcu.tx = Some(f);
-                    break;
-                }
+                Ok(f) => break f,
                 Err(e) if e.raw_os_error() == Some(libc::ENXIO) => {}
                 Err(e) => return Err(io("open to-mcu.fifo")(e)),
             }
-            if let Some(status) = mcu.child.try_wait().map_err(io("wait for QEMU"))? {
-                return Err(ControllerError::Exited {
-                    status: status.to_string(),
-                    log: mcu.log(),
-                });
-            }
+            qemu.check_alive()?;
             if Instant::now() >= deadline {
                 return Err(ControllerError::Startup {
                     after: config.startup_timeout,
-                    log: mcu.log(),
+                    log: qemu.log(),
                 });
             }
             std::thread::sleep(Duration::from_millis(1));
-        }
-        // A firmware that refused its model still answers, with error frames: the link is up.
-        match mcu.status() {
-            Ok(_) | Err(ControllerError::Firmware(_)) => Ok(mcu),
-            Err(e) => Err(e),
-        }
+        };
+        let link = FrameLink::new(tx, rx, config.timeout, instructions);
+        Ok(QemuMcu { qemu, link })
     }
 
     /// Changes the reply timeout.
     pub fn set_timeout(&mut self, timeout: Duration) {
-        self.timeout = timeout;
+        self.link.set_timeout(timeout);
     }
 
     /// QEMU's process id (for fault-injection tests that stop or kill it).
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.qemu.pid()
     }
 
     /// Traffic so far.
     pub fn stats(&self) -> LinkStats {
-        self.stats
+        self.link.stats()
     }
 
     /// QEMU's output (semihosting console and errors) so far.
     pub fn log(&self) -> String {
-        std::fs::read_to_string(self.dir.path().join("qemu.log")).unwrap_or_default()
+        self.qemu.log()
     }
 
     /// Closes the link, waits for the firmware to exit on its own and returns QEMU's output.
+    ///
+    /// Over the UART the firmware serves for ever, as on a board, so QEMU is stopped instead.
     pub fn close(mut self) -> Result<String, ControllerError> {
-        self.tx = None;
-        let deadline = Instant::now() + self.timeout;
+        self.link.close_tx();
+        let deadline = Instant::now() + self.link.timeout();
         loop {
-            if let Some(status) = self.child.try_wait().map_err(io("wait for QEMU"))? {
-                return if status.success() {
-                    Ok(self.log())
-                } else {
-                    Err(ControllerError::Exited {
+            match self.qemu.child.try_wait().map_err(io("wait for QEMU"))? {
+                Some(status) if status.success() => return Ok(self.log()),
+                Some(status) => {
+                    return Err(ControllerError::Exited {
                         status: status.to_string(),
                         log: self.log(),
-                    })
-                };
+                    });
+                }
+                None => {}
             }
             if Instant::now() >= deadline {
                 return Err(ControllerError::Timeout {
-                    after: self.timeout,
+                    after: self.link.timeout(),
                 });
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-    }
-
-    fn next_seq(&mut self) -> u16 {
-        self.seq = self.seq.wrapping_add(1);
-        // REJECTED_SEQ is reserved for the firmware's answers to frames it could not read.
-        if self.seq == REJECTED_SEQ {
-            self.seq = 0;
-        }
-        self.seq
-    }
-
-    /// The error to report once the link has failed: QEMU's exit if it has exited.
-    fn dead(&mut self, otherwise: ControllerError) -> ControllerError {
-        // Give a QEMU that is exiting a moment to be reaped, so the cause is reported.
-        for _ in 0..20 {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return ControllerError::Exited {
-                    status: status.to_string(),
-                    log: self.log(),
-                };
-            }
-            if !matches!(otherwise, ControllerError::Exited { .. }) {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        otherwise
-    }
-
-    fn write_all(&mut self, mut bytes: &[u8]) -> Result<(), ControllerError> {
-        let deadline = Instant::now() + self.timeout;
-        while !bytes.is_empty() {
-            let Some(tx) = self.tx.as_mut() else {
-                return Err(ControllerError::Unexpected("write after close"));
-            };
-            match tx.write(bytes) {
-                Ok(n) => bytes = &bytes[n..],
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                    if poll(tx, libc::POLLOUT, deadline).is_err() {
-                        let e = ControllerError::Timeout {
-                            after: self.timeout,
-                        };
-                        return Err(self.dead(e));
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == ErrorKind::BrokenPipe => {
-                    let e = ControllerError::Exited {
-                        status: "link closed".into(),
-                        log: String::new(),
-                    };
-                    return Err(self.dead(e));
-                }
-                Err(e) => return Err(io("write to-mcu.fifo")(e)),
-            }
-        }
-        Ok(())
-    }
-
-    /// Reads bytes until one frame is complete; returns its bytes (without the delimiter).
-    fn read_frame(&mut self, deadline: Instant) -> Result<Vec<u8>, ControllerError> {
-        loop {
-            while let Some(byte) = self.pending.pop_front() {
-                match self.reader.push(byte) {
-                    Scanned::Pending => {}
-                    Scanned::Overflow => {
-                        self.stats.rejected_replies += 1;
-                        return Err(ControllerError::Frame(hil_link::FrameError::TooLong));
-                    }
-                    Scanned::Frame(_) => {
-                        let frame = self.reader.frame().to_vec();
-                        self.stats.frames_received += 1;
-                        self.stats.bytes_received += frame.len() as u64 + 1;
-                        return Ok(frame);
-                    }
-                }
-            }
-            let revents = match poll(&self.rx, libc::POLLIN, deadline) {
-                Ok(r) => r,
-                Err(()) => {
-                    let e = ControllerError::Timeout {
-                        after: self.timeout,
-                    };
-                    return Err(self.dead(e));
-                }
-            };
-            let mut buf = [0u8; 4096];
-            match self.rx.read(&mut buf) {
-                Ok(0) => {
-                    let e = ControllerError::Exited {
-                        status: "link closed".into(),
-                        log: String::new(),
-                    };
-                    return Err(self.dead(e));
-                }
-                Ok(n) => self.pending.extend(&buf[..n]),
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
-                    // POLLHUP without data means the writer is gone; otherwise spurious.
-                    if revents & libc::POLLHUP != 0 && revents & libc::POLLIN == 0 {
-                        let e = ControllerError::Exited {
-                            status: "link closed".into(),
-                            log: String::new(),
-                        };
-                        return Err(self.dead(e));
-                    }
-                }
-                Err(e) => return Err(io("read from-mcu.fifo")(e)),
-            }
-        }
-    }
-
-    /// Reads and decodes the next reply frame.
-    fn read_reply(&mut self, deadline: Instant) -> Result<(u16, Response), ControllerError> {
-        let frame = self.read_frame(deadline)?;
-        let mut scratch = vec![0u8; MAX_RAW.max(frame.len())];
-        hil_link::decode::<Response>(&frame, &mut scratch).map_err(|e| {
-            self.stats.rejected_replies += 1;
-            ControllerError::Frame(e)
-        })
-    }
-
-    fn send_frame(&mut self, frame: &[u8]) -> Result<Instant, ControllerError> {
-        self.write_all(frame)?;
-        self.stats.frames_sent += 1;
-        self.stats.bytes_sent += frame.len() as u64;
-        Ok(Instant::now() + self.timeout)
     }
 
     /// Sends pre-encoded frame bytes as they are and returns the next reply with its sequence
     /// number (for fault injection: the bytes may be corrupt).
     pub fn transact_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError> {
-        let deadline = self.send_frame(frame)?;
-        self.read_reply(deadline)
+        self.link
+            .transact_frame(frame)
+            .map_err(|e| self.qemu.dead(e))
     }
 
     /// Sends one request and returns its reply, checking the sequence number.
     ///
     /// Replies to earlier requests (late answers after a timeout) are skipped and counted.
     pub fn transact(&mut self, request: &Request<'_>) -> Result<Response, ControllerError> {
-        let seq = self.next_seq();
-        self.transact_as(seq, request)
+        self.link.transact(request).map_err(|e| self.qemu.dead(e))
     }
 
     /// [`QemuMcu::transact`] with the caller's sequence number (a plant numbering its periods).
@@ -432,82 +392,27 @@ impl QemuMcu {
         seq: u16,
         request: &Request<'_>,
     ) -> Result<Response, ControllerError> {
-        let mut out = vec![0u8; MAX_FRAME];
-        let n = hil_link::encode(seq, request, &mut out)
-            .map_err(|_| ControllerError::TooLarge("request frame"))?;
-        let deadline = self.send_frame(&out[..n])?;
-        loop {
-            match self.read_reply(deadline)? {
-                (
-                    _,
-                    Response::Rejected {
-                        error,
-                        rejected_frames,
-                    },
-                ) => {
-                    return Err(ControllerError::Rejected {
-                        error,
-                        rejected_frames,
-                    });
-                }
-                (got, _) if got != seq => self.stats.stale_replies += 1,
-                (_, Response::Error(e)) => return Err(ControllerError::Firmware(e)),
-                (_, reply) => return Ok(reply),
-            }
-        }
-    }
-}
-
-fn inference(action: &[i32], activity: &hil_link::Activity, output_counts: Vec<u8>) -> Inference {
-    Inference {
-        action_bits: action.to_vec(),
-        spikes: activity.spikes.to_vec(),
-        sops: activity.sops,
-        output_counts,
-        cost: Cost::Instructions(activity.ticks * INSNS_PER_TICK),
+        self.link
+            .transact_as(seq, request)
+            .map_err(|e| self.qemu.dead(e))
     }
 }
 
 impl Controller for QemuMcu {
     fn status(&mut self) -> Result<Status, ControllerError> {
-        match self.transact(&Request::Status)? {
-            Response::Status(s) => Ok(s),
-            _ => Err(ControllerError::Unexpected("Status")),
-        }
+        self.link.status().map_err(|e| self.qemu.dead(e))
     }
 
     fn load_model(&mut self, bytes: &[u8]) -> Result<Status, ControllerError> {
-        let len = u32::try_from(bytes.len()).map_err(|_| ControllerError::TooLarge("model"))?;
-        match self.transact(&Request::UploadBegin { len })? {
-            Response::UploadAck { received: 0 } => {}
-            _ => return Err(ControllerError::Unexpected("UploadBegin")),
-        }
-        for (i, data) in bytes.chunks(MAX_CHUNK).enumerate() {
-            let offset = (i * MAX_CHUNK) as u32;
-            match self.transact(&Request::UploadChunk { offset, data })? {
-                Response::UploadAck { received } if received == offset + data.len() as u32 => {}
-                _ => return Err(ControllerError::Unexpected("UploadChunk")),
-            }
-        }
-        let crc = snn_core::crc32(bytes);
-        match self.transact(&Request::UploadEnd { crc })? {
-            Response::Status(s) => Ok(s),
-            _ => Err(ControllerError::Unexpected("UploadEnd")),
-        }
+        self.link.load_model(bytes).map_err(|e| self.qemu.dead(e))
     }
 
     fn reset(&mut self, seq: u16) -> Result<Status, ControllerError> {
-        match self.transact_as(seq, &Request::Reset)? {
-            Response::Status(s) => Ok(s),
-            _ => Err(ControllerError::Unexpected("Reset")),
-        }
+        self.link.reset(seq).map_err(|e| self.qemu.dead(e))
     }
 
     fn sense(&mut self, seq: u16, obs: &Observation) -> Result<Inference, ControllerError> {
-        match self.transact_as(seq, &Request::Sense(obs.clone()))? {
-            Response::Actuate(a) => Ok(inference(&a.action, &a.activity, Vec::new())),
-            _ => Err(ControllerError::Unexpected("Sense")),
-        }
+        self.link.sense(seq, obs).map_err(|e| self.qemu.dead(e))
     }
 
     fn bench(
@@ -515,26 +420,15 @@ impl Controller for QemuMcu {
         obs_bits: &[i32],
         kernel: Propagation,
     ) -> Result<Inference, ControllerError> {
-        let obs = heapless::Vec::<i32, MAX_OBS>::from_slice(obs_bits)
-            .map_err(|_| ControllerError::TooLarge("observation"))?;
-        match self.transact(&Request::Bench { obs, kernel })? {
-            Response::Bench(b) => Ok(inference(&b.action, &b.activity, b.output_counts.to_vec())),
-            _ => Err(ControllerError::Unexpected("Bench")),
-        }
+        self.link
+            .bench(obs_bits, kernel)
+            .map_err(|e| self.qemu.dead(e))
     }
 }
 
 impl Drop for QemuMcu {
     fn drop(&mut self) {
-        // Closing the request FIFO makes the firmware exit on its own; kill is the fallback.
-        self.tx = None;
-        for _ in 0..10 {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        // Closing the request FIFO makes the firmware exit on its own (QemuProcess waits, then kills).
+        self.link.close_tx();
     }
 }

@@ -8,8 +8,9 @@ use crate::controller::Controller;
 use crate::footprint::{FootprintError, footprint};
 use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
 use crate::host::HostMcu;
-use crate::qemu::{QemuConfig, QemuMcu};
-use hil_link::F32Workspace;
+use crate::qemu::{INSNS_PER_TICK, QemuConfig, QemuMcu};
+use crate::serial::SerialMcu;
+use hil_link::{F32Workspace, Status, TickSource};
 use loop_conditions::FaultConfig;
 use loop_conditions::{Adc, LoopConditions, Pwm};
 use mujoco_tasks::{self as env, Env};
@@ -17,6 +18,7 @@ use serde::Serialize;
 use snn_core::{ActionHistory, AlignedBuf, Counters, EnergyModel, F32Actor, Model, Provenance};
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// Default ADC resolution: a typical microcontroller's 12-bit converter.
 pub const DEFAULT_OBS_BITS: u8 = 12;
@@ -30,6 +32,19 @@ pub enum Backend {
     Host,
     /// The Cortex-M4F firmware under QEMU ([`QemuMcu`]).
     Qemu,
+    /// The firmware behind a serial port: a board, or QEMU's UART as a pty ([`SerialMcu`]).
+    Serial,
+}
+
+/// Where the serial backend finds the firmware.
+#[derive(Clone, Debug)]
+pub struct SerialOptions {
+    /// The device (`/dev/ttyACM0`, a pty).
+    pub port: PathBuf,
+    /// Its baud rate.
+    pub baud: u32,
+    /// Longest wait for one reply.
+    pub timeout: Duration,
 }
 
 /// What `firmware-sim run` was asked to do.
@@ -60,6 +75,8 @@ pub struct RunOptions {
     pub faults: FaultConfig,
     /// Where the QEMU backend finds QEMU and the firmware (`None`: [`QemuConfig::locate`]).
     pub qemu: Option<QemuConfig>,
+    /// Where the serial backend finds the firmware (required for [`Backend::Serial`]).
+    pub serial: Option<SerialOptions>,
 }
 
 impl RunOptions {
@@ -78,6 +95,7 @@ impl RunOptions {
             latency: 0,
             faults: FaultConfig::default(),
             qemu: None,
+            serial: None,
         }
     }
 }
@@ -121,10 +139,16 @@ pub struct EpisodeRow {
 pub struct PerInference {
     /// Inferences measured.
     pub inferences: u64,
-    /// Mean guest instructions (QEMU: SysTick ticks × 40); null on the host backend.
+    /// Mean guest instructions (QEMU: SysTick ticks × 40); null on the other backends.
     pub instructions: Option<f64>,
-    /// Largest guest instruction count; null on the host backend.
+    /// Largest guest instruction count; null on the other backends.
     pub max_instructions: Option<u64>,
+    /// Mean core-clock ticks the firmware measured (serial backend: a board's cycles).
+    pub core_ticks: Option<f64>,
+    /// Largest per-inference tick count (serial backend).
+    pub max_core_ticks: Option<u64>,
+    /// What the ticks count and at what clock (serial backend).
+    pub clock: Option<ClockReport>,
     /// Mean wall-clock nanoseconds of the in-process inference; null on the QEMU backend.
     pub host_ns: Option<f64>,
     /// Mean spikes per population (encoder first).
@@ -135,6 +159,17 @@ pub struct PerInference {
     pub snn_nj: f64,
     /// Estimated energy of a dense ANN of the same shape (nJ).
     pub ann_nj: f64,
+}
+
+/// The timer behind a board's tick counts.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct ClockReport {
+    /// The firmware's timer.
+    pub tick_source: TickSource,
+    /// The core clock, Hz.
+    pub core_hz: u32,
+    /// Mean microseconds per inference at that clock.
+    pub mean_us: f64,
 }
 
 /// Link traffic.
@@ -364,8 +399,12 @@ pub fn float_episode(
     }
 }
 
-/// Builds the HIL loop of `opts` on its backend, with the model loaded on the controller.
-pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>), HilError> {
+/// The firmware's status at the start (firmware backends), with the ELF whose footprint is
+/// reported (where there is one).
+type Built = (Hil, Option<PathBuf>, Option<Status>);
+
+/// The HIL loop of `opts` on `env`: the backend started, the model loaded.
+pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<Built, HilError> {
     let buf = read_model(&opts.model)?;
     let model = parse(&buf, &opts.model)?;
     check_dims(&model, env)?;
@@ -376,14 +415,14 @@ pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>),
         latency: opts.latency,
         faults: opts.faults,
     };
-    let (link, elf): (Box<dyn Link>, Option<PathBuf>) = match opts.backend {
+    let (link, elf, status): (Box<dyn Link>, Option<PathBuf>, Option<Status>) = match opts.backend {
         Backend::Host => {
             let mut link = InProcessLink::new(HostMcu::new(buf.bytes()));
             // A model the controller refuses is reported now rather than at the first step.
             link.controller().status()?;
             // The footprint of the firmware that would run it, when it is built.
             let elf = QemuConfig::locate().ok().map(|c| c.elf);
-            (Box::new(link), elf)
+            (Box::new(link), elf, None)
         }
         Backend::Qemu => {
             let qc = match &opts.qemu {
@@ -391,11 +430,36 @@ pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<(Hil, Option<PathBuf>),
                 None => QemuConfig::locate()?,
             };
             let mut mcu = QemuMcu::start(&qc)?;
-            mcu.load_model(buf.bytes())?;
-            (Box::new(mcu), Some(qc.elf))
+            let status = mcu.load_model(buf.bytes())?;
+            (Box::new(mcu), Some(qc.elf), Some(status))
+        }
+        Backend::Serial => {
+            let so = opts.serial.as_ref().ok_or(HilError::Config(
+                "the serial backend needs a port (--port PATH)".into(),
+            ))?;
+            let mut mcu = SerialMcu::open(&so.port, so.baud, so.timeout)?;
+            let status = load_unless_embedded(&mut mcu, buf.bytes())?;
+            (Box::new(mcu), None, Some(status))
         }
     };
-    Ok((Hil::new(link, config)?, elf))
+    Ok((Hil::new(link, config)?, elf, status))
+}
+
+/// Uploads `bytes` to a board unless its firmware already serves that very file: an
+/// embedded-only firmware (a deployed controller) takes no uploads.
+fn load_unless_embedded(mcu: &mut SerialMcu, bytes: &[u8]) -> Result<Status, HilError> {
+    let status = mcu.status()?;
+    if status.model_crc == hil_link::model_crc(bytes) && status.model_len as usize == bytes.len() {
+        return Ok(status);
+    }
+    if status.upload_capacity == 0 {
+        return Err(HilError::Config(format!(
+            "the firmware serves another model (CRC {:08x}) and takes no uploads: build it with \
+             SNN_MODEL set to this model",
+            status.model_crc
+        )));
+    }
+    Ok(mcu.load_model(bytes)?)
 }
 
 /// Runs the HIL loop and the float actor on the same seeds and gathers the report.
@@ -418,7 +482,7 @@ pub fn run_with_progress(
         opts.allow_env_mismatch,
     )?;
     let mut env = env::make(&env_name)?;
-    let (mut hil, elf) = build(opts, &*env)?;
+    let (mut hil, elf, status) = build(opts, &*env)?;
     let mut rows = Vec::new();
     let mut total = Episode::default();
     for e in 0..opts.episodes {
@@ -443,8 +507,8 @@ pub fn run_with_progress(
         total.tx_bytes += ep.tx_bytes;
         total.rx_bytes += ep.rx_bytes;
         total.sops += ep.sops;
-        total.instructions += ep.instructions;
-        total.max_instructions = total.max_instructions.max(ep.max_instructions);
+        total.ticks += ep.ticks;
+        total.max_ticks = total.max_ticks.max(ep.max_ticks);
         total.host_nanos += ep.host_nanos;
         if total.spikes.len() < ep.spikes.len() {
             total.spikes.resize(ep.spikes.len(), 0);
@@ -462,11 +526,19 @@ pub fn run_with_progress(
         ..Counters::default()
     });
     let qemu = opts.backend == Backend::Qemu;
+    let serial = opts.backend == Backend::Serial;
     let per_inference = PerInference {
         inferences: total.inferences,
-        instructions: qemu.then(|| total.instructions as f64 / n),
-        max_instructions: qemu.then_some(total.max_instructions),
-        host_ns: (!qemu).then(|| total.host_nanos as f64 / n),
+        instructions: qemu.then(|| (total.ticks * INSNS_PER_TICK) as f64 / n),
+        max_instructions: qemu.then_some(total.max_ticks * INSNS_PER_TICK),
+        core_ticks: serial.then(|| total.ticks as f64 / n),
+        max_core_ticks: serial.then_some(total.max_ticks),
+        clock: status.filter(|_| serial).map(|s| ClockReport {
+            tick_source: s.tick_source,
+            core_hz: s.core_hz,
+            mean_us: total.ticks as f64 / n / s.core_hz.max(1) as f64 * 1e6,
+        }),
+        host_ns: (opts.backend == Backend::Host).then(|| total.host_nanos as f64 / n),
         spikes: total.spikes.iter().map(|&s| s as f64 / n).collect(),
         sops,
         snn_nj: energy.snn_nj,

@@ -201,7 +201,7 @@ pub fn run(
         allow_env_mismatch: true,
         ..opts.clone()
     };
-    let (mut hil, _) = report::build(&first, &*env)?;
+    let (mut hil, _, _) = report::build(&first, &*env)?;
     let range = LoopConditions {
         obs_range: opts.obs_range.clone(),
         ..LoopConditions::default()

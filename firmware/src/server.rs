@@ -3,7 +3,7 @@
 //! Requests are read and replies written with `hil_link::wire` (postcard's bytes without serde):
 //! observation values stay in the frame buffer until they are converted into the actor's own.
 
-use crate::ticks;
+use crate::clock;
 use crate::transport::Transport;
 use hil_firmware_actor::{ACT, HISTORY, OBS, POPULATIONS, Ws};
 use hil_link::wire::{ObservationView, Reply, RequestView, Varints, decode_request, encode_reply};
@@ -190,6 +190,8 @@ fn status(
         model_len,
         upload_capacity: cap as u32,
         rejected_frames: link_rejected,
+        tick_source: clock::source(),
+        core_hz: clock::core_hz(),
     }
 }
 
@@ -374,9 +376,9 @@ fn infer(
     let act_dim = h.act_dim as usize;
     let mut action = [Q16::ZERO; ACT];
     let mut counters = Counters::default();
-    let start = ticks::now();
+    let start = clock::now();
     let result = hil_firmware_actor::infer(actor, ws, obs, &mut action[..act_dim], &mut counters);
-    let ticks = ticks::now() - start;
+    let ticks = start.elapsed();
     result.map_err(|e| FirmwareError::Infer(InferFault::from(&e)))?;
     let mut out = Inferred {
         action: [0; ACT],

@@ -14,7 +14,7 @@ use snn_core::model::{MAX_ACT, MAX_LAYERS};
 use snn_core::{InferError, ModelError};
 
 /// Bumped on any incompatible change of the messages.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 /// Most observation values one frame carries.
 pub const MAX_OBS: usize = 128;
 /// Most action values one frame carries (snn-core's limit).
@@ -136,6 +136,19 @@ pub struct Status {
     pub upload_capacity: u32,
     /// Frames the firmware received and rejected since boot.
     pub rejected_frames: u32,
+    /// What [`Activity::ticks`] counts.
+    pub tick_source: TickSource,
+    /// Core clock in Hz (the rate of both tick sources; 0 for the in-process controller).
+    pub core_hz: u32,
+}
+
+/// The timer behind the inference times the firmware reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum TickSource {
+    /// SysTick on the core clock: under QEMU `-icount shift=0` on mps2, 40 instructions a tick.
+    SysTick,
+    /// The DWT cycle counter (CYCCNT): core cycles, where the core has one that counts.
+    CycleCounter,
 }
 
 /// Activity of one inference as measured on the controller.
@@ -145,7 +158,7 @@ pub struct Activity {
     pub spikes: Vec<u32, MAX_POPULATIONS>,
     /// Synaptic operations.
     pub sops: u64,
-    /// SysTick ticks (core clock) spent in the inference; ×40 = instructions under QEMU icount.
+    /// Core-clock ticks spent in the inference, of [`Status::tick_source`].
     pub ticks: u64,
 }
 

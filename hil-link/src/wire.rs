@@ -12,7 +12,7 @@ use crate::adc::AdcError;
 use crate::frame::{FrameError, frame_capacity, frame_raw, unframe};
 use crate::msg::{
     FirmwareError, InferFault, MAX_OBS, MAX_OUTPUT_COUNTS, McuState, ModelFault, Propagation,
-    Status, UploadFault,
+    Status, TickSource, UploadFault,
 };
 
 /// Bytes of the longest varint of a `u32`.
@@ -37,7 +37,7 @@ pub const fn request_capacity(obs: usize) -> usize {
 pub const fn reply_capacity(act: usize, populations: usize, outputs: usize) -> usize {
     let activity = VARINT32 + populations * VARINT32 + 2 * VARINT64;
     let bench = 1 + VARINT32 + act * VARINT32 + activity + VARINT32 + outputs;
-    let status = 1 + 3 + 1 + 3 + 3 + 4 * VARINT32;
+    let status = 1 + 3 + 1 + 3 + 3 + 4 * VARINT32 + 1 + VARINT32;
     // Error(Model(Unsupported(WorkspaceTooSmall { .. }))) is the longest error.
     let error = 4 + 2 * VARINT32;
     2 + max(max(bench, status), error)
@@ -474,7 +474,12 @@ impl Writer<'_> {
                 self.variant(state, &[s.obs_dim as u32, s.act_dim as u32, s.model_crc])?;
                 [s.model_len, s.upload_capacity, s.rejected_frames]
                     .iter()
-                    .try_for_each(|&f| self.varint(f as u64))
+                    .try_for_each(|&f| self.varint(f as u64))?;
+                let source = match s.tick_source {
+                    TickSource::SysTick => 0,
+                    TickSource::CycleCounter => 1,
+                };
+                self.variant(source, &[s.core_hz])
             }
             Reply::Actuate {
                 action,

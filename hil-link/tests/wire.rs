@@ -6,7 +6,7 @@ use hil_link::wire::{ObservationView, Reply, RequestView, Varints, parse_request
 use hil_link::{
     Activity, Actuation, BenchReport, FirmwareError, FrameError, InferFault, MAX_OBS,
     MAX_OUTPUT_COUNTS, MAX_POPULATIONS, McuState, ModelFault, Observation, Propagation, Request,
-    Response, Status, UploadFault,
+    Response, Status, TickSource, UploadFault,
 };
 use proptest::prelude::*;
 
@@ -183,9 +183,10 @@ fn status() -> impl Strategy<Value = Status> {
         0..3u8,
         any::<(u16, u16)>(),
         any::<(u32, u32, u32, u32)>(),
+        (any::<bool>(), any::<u32>()),
     )
         .prop_map(
-            |(protocol, s, (obs_dim, act_dim), (crc, len, cap, rej))| Status {
+            |(protocol, s, (obs_dim, act_dim), (crc, len, cap, rej), (dwt, core_hz))| Status {
                 protocol,
                 state: [McuState::Ready, McuState::Uploading, McuState::Faulted][s as usize],
                 obs_dim,
@@ -194,6 +195,12 @@ fn status() -> impl Strategy<Value = Status> {
                 model_len: len,
                 upload_capacity: cap,
                 rejected_frames: rej,
+                tick_source: if dwt {
+                    TickSource::CycleCounter
+                } else {
+                    TickSource::SysTick
+                },
+                core_hz,
             },
         )
 }
@@ -371,6 +378,8 @@ fn capacities_hold_the_longest_messages() {
             model_len: u32::MAX,
             upload_capacity: u32::MAX,
             rejected_frames: u32::MAX,
+            tick_source: TickSource::CycleCounter,
+            core_hz: u32::MAX,
         }),
         Reply::Error(FirmwareError::Model(ModelFault::Unsupported(
             InferFault::WorkspaceTooSmall {

@@ -125,7 +125,7 @@ fn hil_host_and_qemu_backends_agree_bit_for_bit() {
     for (h, q) in h.iter().zip(&q) {
         assert!(h.steps > 1, "episode of {} steps", h.steps);
         same_trajectory(h, q);
-        assert!(q.instructions > 0 && h.instructions == 0);
+        assert!(q.ticks > 0 && h.ticks == 0);
         assert!(h.host_nanos > 0);
     }
 }
