@@ -97,8 +97,28 @@ build_firmware() {
     [[ -f "$embedded_elf" ]] || fail "the embedded-only firmware build produced no $embedded_elf"
 }
 
+# Debian packages the steps in scripts/setup.d/ need, one apt-get for all that are missing.
+install_debian() {
+    local missing=()
+    for p in "$@"; do dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p"); done
+    ((${#missing[@]})) || return 0
+    command -v apt-get >/dev/null || fail "Debian packages ${missing[*]} are missing and apt-get is not available"
+    local sudo=""
+    [[ $(id -u) -eq 0 ]] || sudo="sudo"
+    step "installing ${missing[*]} from Debian"
+    $sudo apt-get update -qq || fail "apt-get update failed (is the Debian registry reachable?)"
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${missing[@]}" >/dev/null \
+        || fail "apt-get install ${missing[*]} failed"
+}
+
 install_mujoco
 install_targets
 install_qemu
 build_firmware
+# One file a component (C API, NIR export, ...), each idempotent like the steps above.
+for extra in "$root"/scripts/setup.d/*.sh; do
+    [[ -e "$extra" ]] || continue
+    # shellcheck source=/dev/null
+    source "$extra"
+done
 step "done"
