@@ -63,24 +63,33 @@ pub enum Command {
         #[arg(long)]
         metric: Option<String>,
     },
-    /// Export a run's spiking actor to a model file for snn-core and firmware.
+    /// Export a run's spiking actor to a model file for snn-core and firmware, or to a NIR graph.
     ///
     /// Reports the f32 and the fixed-point actor's returns on the same episodes and the energy
     /// per inference from the measured spikes (77 fJ/SOP, 3.97 pJ/MAC for the ANN of the same shape).
+    /// `--format nir` writes the actor as a NIR graph (HDF5, the `nir` package's layout) for
+    /// snnTorch, Norse, Lava and the other NIR frameworks, from a run or a model file (docs/nir.md).
     Export {
         /// Run folder (with checkpoint.bin).
+        #[arg(long, required_unless_present = "model", conflicts_with = "model")]
+        run: Option<PathBuf>,
+        /// With --format nir: an exported model file to convert instead of a run, as stored.
         #[arg(long)]
-        run: PathBuf,
-        /// Model file to write, e.g. models/pt-lif-idp.snn.
+        model: Option<PathBuf>,
+        /// File to write, e.g. models/pt-lif-idp.snn (or .nir with --format nir).
         #[arg(long)]
         out: PathBuf,
-        /// Weight storage.
-        #[arg(long, value_enum, default_value_t = Quant::I16)]
-        quant: Quant,
-        /// Evaluation episodes per path.
+        /// What to write: snn-core's model file, or a NIR graph.
+        #[arg(long, value_enum, default_value_t = ExportFormat::Snn)]
+        format: ExportFormat,
+        /// Weight storage [default: i16]; a NIR graph carries the f32 trained weights unless
+        /// this is given (then the quantised ones, dequantised).
+        #[arg(long, value_enum)]
+        quant: Option<Quant>,
+        /// Evaluation episodes per path (for a NIR graph, of the f32 actor it describes).
         #[arg(long, default_value_t = 10)]
         episodes: usize,
-        /// Replace an existing model file at --out.
+        /// Replace an existing file at --out.
         #[arg(long)]
         force: bool,
     },
@@ -160,6 +169,15 @@ pub enum Command {
         #[arg(long)]
         input: PathBuf,
     },
+}
+
+/// What `export` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// snn-core's model file (docs/model-format.md), for firmware and `eval --model`.
+    Snn,
+    /// A NIR graph in HDF5 (docs/nir.md), for other SNN frameworks.
+    Nir,
 }
 
 /// Output format of `table`.

@@ -1,8 +1,10 @@
 //! Export of a trained spiking actor to snn-core's model file, with the deployed actor's returns,
-//! and evaluation of a model file on its task.
+//! and evaluation of a model file on its task; or to a NIR graph for other SNN frameworks ([`nir`]).
 //!
 //! The exported file records its provenance (task, method, run, steps, seed, return, trainer
 //! version) and must load on a controller ([`hil_link::load_model`]) before it is written.
+
+pub mod nir;
 
 use crate::checkpoint::Checkpoint;
 use crate::checkpoint::state::restore_actor;
@@ -18,7 +20,8 @@ type F32Workspace = snn_core::Workspace<
     { hil_link::WORKSPACE_WIDTH },
 >;
 use snn_core::{
-    AlignedBuf, Counters, EnergyModel, F32Actor, FixedActor, Provenance, Q16, WeightFormat,
+    AlignedBuf, Counters, EnergyModel, F32Actor, FixedActor, Model, ModelSpec, NeuronKind,
+    Provenance, Q16, WeightFormat,
 };
 use std::path::Path;
 
@@ -62,6 +65,29 @@ pub struct ExportReport {
     pub returns: ModelReturns,
 }
 
+/// Returns of `model`'s f32 actor on `episodes` episodes of `env` (fresh env seeded `seed`), in a
+/// controller's workspace and the ideal loop, keeping the model's command history.
+fn float_returns(model: &Model<'_>, env: &str, seed: u64, episodes: usize) -> Result<Vec<f64>> {
+    if model.state_words() > hil_link::WORKSPACE_STATE
+        || model.max_width() > hil_link::WORKSPACE_WIDTH
+    {
+        bail!("the actor is larger than a controller's workspace, so it cannot be evaluated here");
+    }
+    let actor = F32Actor::new(model)?;
+    let mut ws = Box::new(F32Workspace::new());
+    let mut c = Counters::default();
+    let at = EvalLoop {
+        history: model.control.history as usize,
+        ..EvalLoop::ideal(env)
+    };
+    let (returns, _) = evaluate(at, seed, episodes, &mut |o, a| {
+        actor
+            .infer(&mut ws, o, a, &mut c)
+            .expect("observation sizes match the model");
+    })?;
+    Ok(returns)
+}
+
 /// Runs the f32 and fixed-point actors of a quantised model file on `episodes` episodes of `env`
 /// (fresh env seeded `seed`), in the controller's workspace and the ideal loop (a model with a
 /// command history keeps it, as its controller does).
@@ -69,19 +95,12 @@ pub fn evaluate_model(bytes: &[u8], env: &str, seed: u64, episodes: usize) -> Re
     let buf = AlignedBuf::new(bytes);
     let model = hil_link::load_model(buf.bytes())
         .map_err(|e| anyhow::anyhow!("a controller would refuse the model: {e:?}"))?;
-    let float_actor = F32Actor::new(&model)?;
+    let float_returns = float_returns(&model, env, seed, episodes)?;
     let fixed_actor = FixedActor::new(&model)?;
-    let mut fws = Box::new(F32Workspace::new());
-    let mut c = Counters::default();
     let at = EvalLoop {
         history: model.control.history as usize,
         ..EvalLoop::ideal(env)
     };
-    let (float_returns, _) = evaluate(at, seed, episodes, &mut |o, a| {
-        float_actor
-            .infer(&mut fws, o, a, &mut c)
-            .expect("observation sizes match the model");
-    })?;
 
     let mut qws = Box::new(ControllerWorkspace::new());
     let (mut n, mut sops, mut spikes) = (0u64, 0u64, vec![0u64; model.layers.len() + 1]);
@@ -142,35 +161,13 @@ pub fn export(
         );
     }
     for p in [out, report.as_path()] {
-        if p.exists() && !force {
-            bail!(
-                "{} exists; choose another --out or pass --force to replace it",
-                p.display()
-            );
-        }
+        refuse_existing(p, force)?;
     }
-    let ck = Checkpoint::load(&run.join(CHECKPOINT))?;
+    let (ck, spec) = trained_spec(run)?;
     let cfg = &ck.meta.config;
-    if cfg.actor.neuron().is_none() {
-        bail!(
-            "run {} trained an ANN actor; only spiking actors can be exported",
-            run.display()
-        );
-    }
-    let shape = env_shape(cfg)?;
-    let mut actor = spiking_actor(cfg, &shape)?;
-    restore_actor(&ck, &mut actor)?;
-    let spec = snn_core::ModelSpec {
-        control: cfg.conditions.record(),
-        ..actor.to_model_spec(&shape.low, &shape.high)
-    };
     let returns = evaluate_model(&spec.to_bytes(format)?, &cfg.env, cfg.seed + 100, episodes)?;
     let (method, version) = (cfg.method(), trainer_version());
-    let run_name = run
-        .canonicalize()
-        .ok()
-        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .unwrap_or_else(|| run.display().to_string());
+    let run_name = run_name(run);
     let provenance = Provenance {
         env: &cfg.env,
         method: &method,
@@ -191,5 +188,131 @@ pub fn export(
         method,
         steps: ck.meta.t,
         returns,
+    })
+}
+
+/// Refuses to replace an existing `path` unless `force`.
+fn refuse_existing(path: &Path, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        bail!(
+            "{} exists; choose another --out or pass --force to replace it",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The run's checkpoint and its spiking actor as a model spec (with the loop record).
+fn trained_spec(run: &Path) -> Result<(Checkpoint, ModelSpec)> {
+    let ck = Checkpoint::load(&run.join(CHECKPOINT))?;
+    let cfg = &ck.meta.config;
+    if cfg.actor.neuron().is_none() {
+        bail!(
+            "run {} trained an ANN actor; only spiking actors can be exported",
+            run.display()
+        );
+    }
+    let shape = env_shape(cfg)?;
+    let mut actor = spiking_actor(cfg, &shape)?;
+    restore_actor(&ck, &mut actor)?;
+    let spec = ModelSpec {
+        control: cfg.conditions.record(),
+        ..actor.to_model_spec(&shape.low, &shape.high)
+    };
+    Ok((ck, spec))
+}
+
+/// The run folder's name as recorded in provenance.
+fn run_name(run: &Path) -> String {
+    run.canonicalize()
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| run.display().to_string())
+}
+
+/// Where a NIR export takes its actor from.
+#[derive(Clone, Copy, Debug)]
+pub enum NirSource<'a> {
+    /// A run folder's actor with `format` weights (f32 as trained, or the deployed quantised
+    /// ones dequantised), its f32 actor evaluated on `episodes` episodes for the provenance.
+    Run {
+        /// The run folder (with checkpoint.bin).
+        dir: &'a Path,
+        /// Weights the graph carries.
+        format: WeightFormat,
+        /// Evaluation episodes of the f32 actor.
+        episodes: usize,
+    },
+    /// An exported model file, with the weights and provenance it stores.
+    Model(&'a Path),
+}
+
+/// What a NIR export wrote.
+#[derive(Clone, Debug)]
+pub struct NirReport {
+    /// Bytes of the written file.
+    pub file_bytes: usize,
+    /// Neuron model of the spiking layers.
+    pub neuron: NeuronKind,
+    /// Spiking layers (hidden layers and the output population).
+    pub layers: usize,
+    /// Weights the graph carries.
+    pub weights: WeightFormat,
+    /// Returns of the f32 actor (the network the graph describes), for a run source.
+    pub float_returns: Option<Vec<f64>>,
+}
+
+/// Writes the actor of `source` as a NIR graph to `out` (docs/nir.md); an existing `out` is
+/// replaced only with `force`.
+pub fn export_nir(source: NirSource<'_>, out: &Path, force: bool) -> Result<NirReport> {
+    refuse_existing(out, force)?;
+    let (bytes, float_returns) = match source {
+        NirSource::Run {
+            dir,
+            format,
+            episodes,
+        } => {
+            let (ck, spec) = trained_spec(dir)?;
+            let cfg = &ck.meta.config;
+            let plain = AlignedBuf::new(&spec.to_bytes(format)?);
+            let returns = float_returns(
+                &Model::from_bytes(plain.bytes())?,
+                &cfg.env,
+                cfg.seed + 100,
+                episodes,
+            )?;
+            let (method, version, run) = (cfg.method(), trainer_version(), run_name(dir));
+            let provenance = Provenance {
+                env: &cfg.env,
+                method: &method,
+                run: &run,
+                trainer_version: &version,
+                steps: ck.meta.t,
+                seed: cfg.seed,
+                eval_return: mean_std(&returns).0 as f32,
+            };
+            (
+                spec.to_bytes_with_provenance(format, &provenance)?,
+                Some(returns),
+            )
+        }
+        NirSource::Model(path) => (
+            std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
+            None,
+        ),
+    };
+    let buf = AlignedBuf::new(&bytes);
+    let model = Model::from_bytes(buf.bytes())?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let file_bytes =
+        nir::write(&model, out).with_context(|| format!("exporting {}", out.display()))?;
+    Ok(NirReport {
+        file_bytes,
+        neuron: model.header.neuron.kind,
+        layers: model.layers.len(),
+        weights: model.header.weights,
+        float_returns,
     })
 }

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use clap::Parser;
+use hil_link::Quant;
 use host_trainer::config::TrainConfig;
 use host_trainer::evaluate::{evaluate_run, mean_std};
 use host_trainer::export;
@@ -19,7 +20,7 @@ use snn_core::WeightFormat;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use cli::{Cli, Command, Executor, SweepAction, SweepArgs, TableFormat, TrainArgs};
+use cli::{Cli, Command, Executor, ExportFormat, SweepAction, SweepArgs, TableFormat, TrainArgs};
 use host_trainer::sweep::{self, Plan};
 
 /// One output line of `env-replay`.
@@ -322,6 +323,47 @@ fn print_returns(r: &export::ModelReturns, episodes: usize) {
     );
 }
 
+/// `export --format nir`: from a run (f32 weights unless `--quant`) or a model file (as stored).
+fn export_nir(
+    run: Option<&Path>,
+    model: Option<&Path>,
+    out: &Path,
+    quant: Option<Quant>,
+    episodes: usize,
+    force: bool,
+) -> anyhow::Result<()> {
+    let source = match (run, model) {
+        (Some(dir), _) => export::NirSource::Run {
+            dir,
+            format: quant.map_or(WeightFormat::F32, WeightFormat::from),
+            episodes,
+        },
+        (None, Some(_)) if quant.is_some() => anyhow::bail!(
+            "--quant applies to a run; a model file is exported with the weights it stores"
+        ),
+        (None, Some(path)) => export::NirSource::Model(path),
+        (None, None) => anyhow::bail!("give --run or --model"),
+    };
+    let r = export::export_nir(source, out, force)?;
+    println!(
+        "wrote {} ({} bytes): NIR graph of {} {} layers, {:?} weights, dt = {} s (docs/nir.md)",
+        out.display(),
+        r.file_bytes,
+        r.layers,
+        r.neuron.name(),
+        r.weights,
+        export::nir::DT
+    );
+    if let Some(returns) = &r.float_returns {
+        let (m, s) = mean_std(returns);
+        println!(
+            "f32 actor:         return {m:.1} ± {s:.1} over {} episodes",
+            returns.len()
+        );
+    }
+    Ok(())
+}
+
 /// `eval --model`: the env comes from the model's provenance; a different `--env` is refused.
 fn eval_model(
     path: &Path,
@@ -526,11 +568,31 @@ fn main() -> anyhow::Result<()> {
         }
         Some(Command::Export {
             run,
+            model,
+            out,
+            format: ExportFormat::Nir,
+            quant,
+            episodes,
+            force,
+        }) => export_nir(
+            run.as_deref(),
+            model.as_deref(),
+            &out,
+            quant,
+            episodes,
+            force,
+        ),
+        Some(Command::Export {
+            run,
             out,
             quant,
             episodes,
             force,
+            ..
         }) => {
+            let run =
+                run.context("--model converts a model file to a NIR graph: add --format nir")?;
+            let quant = quant.unwrap_or(Quant::I16);
             let format = WeightFormat::from(quant);
             let r = export::export(&run, &out, format, episodes, force)?;
             println!(
