@@ -79,6 +79,7 @@ build_firmware() {
     local elf="$root/firmware/target/thumbv7em-none-eabihf/release/hil-firmware"
     local dsp_elf="$root/firmware/target/dsp/thumbv7em-none-eabihf/release/hil-firmware"
     local embedded_elf="$root/firmware/target/thumbv7em-none-eabihf/embedded/hil-firmware"
+    local board_elf="$root/firmware/boards/nucleo-f411re/target/thumbv7em-none-eabihf/embedded/nucleo-f411re"
     command -v cargo >/dev/null || fail "cargo is needed to build the firmware"
     # cargo rebuilds only what changed; SNN_MODEL is cleared so the ELF embeds the golden lif_i16 the tests expect.
     step "building the firmware (firmware/, release, embedded model snn-core/tests/golden/lif_i16.snn)"
@@ -95,6 +96,11 @@ build_firmware() {
     (cd "$root/firmware" && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded --quiet --features embedded-only,dsp) \
         || fail "the embedded-only firmware did not build (cd firmware && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded --features embedded-only,dsp)"
     [[ -f "$embedded_elf" ]] || fail "the embedded-only firmware build produced no $embedded_elf"
+    # The same controller on a real board: its own cargo project and target directory.
+    step "building the Nucleo-F411RE firmware (firmware/boards/nucleo-f411re, --profile embedded, model firmware/models/hopper-i8.snn)"
+    (cd "$root/firmware/boards/nucleo-f411re" && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded --quiet) \
+        || fail "the Nucleo-F411RE firmware did not build (cd firmware/boards/nucleo-f411re && SNN_MODEL=models/hopper-i8.snn cargo build --profile embedded)"
+    [[ -f "$board_elf" ]] || fail "the Nucleo-F411RE firmware build produced no $board_elf"
 }
 
 # Debian packages the steps in scripts/setup.d/ need, one apt-get for all that are missing.

@@ -176,21 +176,34 @@ impl QemuProcess {
             ..config.clone()
         };
         let mut qemu = QemuProcess::spawn(&config, dir)?;
-        let deadline = Instant::now() + config.startup_timeout;
-        loop {
-            // QEMU names the pty on stderr: "char device redirected to /dev/pts/N (label serial0)".
-            if let Some(pty) = qemu.log().lines().find_map(|l| {
+        // QEMU names the pty on stderr: "char device redirected to /dev/pts/N (label serial0)".
+        let pty = qemu.wait_for(config.startup_timeout, |q| {
+            Ok(q.log().lines().find_map(|l| {
                 l.split_once("redirected to ")
                     .and_then(|(_, rest)| rest.split_whitespace().next())
                     .map(PathBuf::from)
-            }) {
-                return Ok((qemu, pty));
+            }))
+        })?;
+        Ok((qemu, pty))
+    }
+
+    /// Polls `ready` until it gives a value, QEMU exits or `timeout` passes (a startup failure
+    /// with QEMU's log).
+    fn wait_for<T>(
+        &mut self,
+        timeout: Duration,
+        mut ready: impl FnMut(&QemuProcess) -> Result<Option<T>, ControllerError>,
+    ) -> Result<T, ControllerError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(value) = ready(self)? {
+                return Ok(value);
             }
-            qemu.check_alive()?;
+            self.check_alive()?;
             if Instant::now() >= deadline {
                 return Err(ControllerError::Startup {
-                    after: config.startup_timeout,
-                    log: qemu.log(),
+                    after: timeout,
+                    log: self.log(),
                 });
             }
             std::thread::sleep(Duration::from_millis(1));
@@ -300,27 +313,18 @@ impl QemuMcu {
             .open(&from_mcu)
             .map_err(io("open from-mcu.fifo"))?;
         let mut qemu = QemuProcess::spawn(config, dir)?;
-        let deadline = Instant::now() + config.startup_timeout;
-        let tx = loop {
-            // ENXIO until the firmware has opened the read end of to-mcu.fifo.
+        // ENXIO until the firmware has opened the read end of to-mcu.fifo.
+        let tx = qemu.wait_for(config.startup_timeout, |_| {
             match OpenOptions::new()
                 .write(true)
                 .custom_flags(libc::O_NONBLOCK)
                 .open(&to_mcu)
             {
-                Ok(f) => break f,
-                Err(e) if e.raw_os_error() == Some(libc::ENXIO) => {}
-                Err(e) => return Err(io("open to-mcu.fifo")(e)),
+                Ok(f) => Ok(Some(f)),
+                Err(e) if e.raw_os_error() == Some(libc::ENXIO) => Ok(None),
+                Err(e) => Err(io("open to-mcu.fifo")(e)),
             }
-            qemu.check_alive()?;
-            if Instant::now() >= deadline {
-                return Err(ControllerError::Startup {
-                    after: config.startup_timeout,
-                    log: qemu.log(),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        };
+        })?;
         let link = FrameLink::new(tx, rx, config.timeout, instructions);
         Ok(QemuMcu { qemu, link })
     }
