@@ -1,7 +1,7 @@
-//! The robustness report's picture: return relative to the float actor's ideal-loop return, one
-//! coloured square per cell with its value written in it.
+//! The robustness report's picture: return relative to the report's reference (the float actor's
+//! ideal-loop return unless another was given), one coloured square per cell with its value written in it.
 
-use crate::robustness::RobustnessReport;
+use crate::robustness::{Reference, RobustnessReport};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -78,10 +78,16 @@ pub fn draw(report: &RobustnessReport, out: &Path) -> Result<(), HeatmapError> {
         report.backend,
         report.episodes,
     );
-    let subtitle = format!(
-        "return relative to the float actor's ideal-loop return ({:.1})",
-        report.float_nominal
-    );
+    let subtitle = match report.reference_is {
+        Reference::FloatIdealLoop => format!(
+            "return relative to the float actor's ideal-loop return ({:.1})",
+            report.reference
+        ),
+        Reference::Given(r) => format!(
+            "return relative to {r:.1} (given; this actor's float ideal-loop return: {:.1})",
+            report.float_nominal
+        ),
+    };
     let text = |s: &str, size: u32| (s.to_owned(), ("sans-serif", size).into_font());
     let style = |size: u32| TextStyle::from(("sans-serif", size).into_font()).color(&BLACK);
     area.draw_text(&title, &style(16), (10, 10))

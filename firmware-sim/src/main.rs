@@ -202,6 +202,10 @@ struct RobustnessArgs {
     /// ADC full scale (±): one value or one per channel (default: firmware-sim run's).
     #[arg(long, value_delimiter = ',')]
     obs_range: Option<Vec<f64>>,
+    /// Return the cells are relative to (default: the float actor's ideal-loop return on the
+    /// same seeds), e.g. the nominal actor's, to put several actors' reports on one scale.
+    #[arg(long)]
+    reference: Option<f64>,
     /// Output prefix: writes OUT.json and OUT.png.
     #[arg(long)]
     out: PathBuf,
@@ -370,7 +374,11 @@ fn robustness(args: RobustnessArgs) -> Result<()> {
         obs_range: args.obs_range,
         ..args.common.options()?
     };
-    let r = robustness::run(&opts, &axes, |i, n, c| {
+    let reference = args.reference.map_or(
+        robustness::Reference::FloatIdealLoop,
+        robustness::Reference::Given,
+    );
+    let r = robustness::run(&opts, &axes, reference, |i, n, c| {
         eprintln!(
             "cell {}/{n}: latency {}, drop {}, corrupt {}, noise {}, ADC {}, PWM {}: return {:.1} ({:.1} %)",
             i + 1,
@@ -394,12 +402,13 @@ fn robustness(args: RobustnessArgs) -> Result<()> {
     std::fs::rename(&tmp_png, &png).with_context(|| format!("renaming to {}", png.display()))?;
     let (rows, cols, col_name, values) = r.table();
     println!(
-        "{} on {} ({:?}, {} episodes per cell): float ideal-loop return {:.1}; return relative to it",
+        "{} on {} ({:?}, {} episodes per cell): float ideal-loop return {:.1}; return relative to {:.1}",
         r.model.display(),
         r.env,
         r.backend,
         r.episodes,
-        r.float_nominal
+        r.float_nominal,
+        r.reference
     );
     println!(
         "| | {} |",

@@ -125,7 +125,7 @@ pub struct CellResult {
     pub returns: Vec<f64>,
     /// Mean HIL return.
     pub mean: f64,
-    /// Mean HIL return over the float actor's ideal-loop mean.
+    /// Mean HIL return over the report's reference return.
     pub relative: f64,
     /// Frames lost, all episodes.
     pub dropped: u64,
@@ -148,12 +148,27 @@ pub struct RobustnessReport {
     pub seed: u64,
     /// The loop the model records it was trained in (format version 4), if any.
     pub trained_for: Option<snn_core::LoopRecord>,
-    /// The float actor's mean return in the ideal loop on the same seeds (the reference).
+    /// The float actor's mean return in the ideal loop on the same seeds.
     pub float_nominal: f64,
+    /// The return the cells are relative to: `float_nominal`, or the one given.
+    pub reference: f64,
+    /// Where `reference` came from.
+    pub reference_is: Reference,
     /// The grid's axes.
     pub axes: Axes,
     /// Every cell, the last axis varying fastest.
     pub cells: Vec<CellResult>,
+}
+
+/// What a grid's returns are relative to.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reference {
+    /// The float actor's return in the ideal loop on the same seeds.
+    FloatIdealLoop,
+    /// A given return, e.g. the nominal actor's, so that reports of several actors share a scale
+    /// (an actor trained for a delay fails in the ideal loop, which makes its own a poor one).
+    Given(f64),
 }
 
 /// Runs the grid `axes` with the model, task, backend, episodes and seed of `opts` (its own
@@ -161,6 +176,7 @@ pub struct RobustnessReport {
 pub fn run(
     opts: &RunOptions,
     axes: &Axes,
+    reference: Reference,
     mut progress: impl FnMut(usize, usize, &CellResult),
 ) -> Result<RobustnessReport, HilError> {
     let sizes = axes.sizes();
@@ -192,6 +208,15 @@ pub fn run(
         float += report::float_episode(&model, &mut *env, s)?.0;
     }
     let float_nominal = float / seeds.len().max(1) as f64;
+    let reference_return = match reference {
+        Reference::FloatIdealLoop => float_nominal,
+        Reference::Given(r) if r.is_finite() && r != 0.0 => r,
+        Reference::Given(r) => {
+            return Err(HilError::Config(format!(
+                "the reference return must be finite and not 0, not {r}"
+            )));
+        }
+    };
     let first = RunOptions {
         obs_bits: None,
         act_bits: None,
@@ -216,7 +241,7 @@ pub fn run(
             latency: c.latency,
             faults: c.faults,
         })?;
-        let r = run_cell(&mut hil, &mut *env, &seeds, *cell, float_nominal)?;
+        let r = run_cell(&mut hil, &mut *env, &seeds, *cell, reference_return)?;
         progress(i, cells.len(), &r);
         results.push(r);
     }
@@ -228,6 +253,8 @@ pub fn run(
         seed: opts.seed,
         trained_for: (!model.control.is_nominal()).then_some(model.control),
         float_nominal,
+        reference: reference_return,
+        reference_is: reference,
         axes: axes.clone(),
         cells: results,
     })
@@ -238,7 +265,7 @@ fn run_cell(
     env: &mut dyn mujoco_tasks::Env,
     seeds: &[u64],
     cell: Cell,
-    float_nominal: f64,
+    reference: f64,
 ) -> Result<CellResult, HilError> {
     let (mut returns, mut dropped, mut rejected) = (Vec::new(), 0, 0);
     for &s in seeds {
@@ -252,7 +279,7 @@ fn run_cell(
         cell,
         returns,
         mean,
-        relative: mean / float_nominal.abs().max(f64::MIN_POSITIVE),
+        relative: mean / reference.abs(),
         dropped,
         rejected,
     })

@@ -2,7 +2,7 @@
 //! `firmware-sim run`'s loop, and the report draws.
 
 use firmware_sim::report::{self, Backend, RunOptions};
-use firmware_sim::robustness::{self, Axes};
+use firmware_sim::robustness::{self, Axes, Reference};
 use loop_conditions::FaultConfig;
 use snn_core::{NeuronKind, WeightFormat};
 
@@ -29,7 +29,7 @@ fn a_grid_runs_every_cell_and_its_ideal_cell_is_the_run_commands_loop() {
         act_bits: vec![12],
     };
     let mut seen = 0;
-    let r = robustness::run(&opts, &axes, |i, n, _| {
+    let r = robustness::run(&opts, &axes, Reference::FloatIdealLoop, |i, n, _| {
         assert_eq!((i, n), (seen, 4));
         seen += 1;
     })
@@ -65,10 +65,28 @@ fn a_grid_runs_every_cell_and_its_ideal_cell_is_the_run_commands_loop() {
     assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
     let bad = Axes {
         drop_rate: vec![0.0, 1.5],
-        ..axes
+        ..axes.clone()
     };
-    let err = robustness::run(&opts, &bad, |_, _, _| {})
+    let err = robustness::run(&opts, &bad, Reference::FloatIdealLoop, |_, _, _| {})
         .unwrap_err()
         .to_string();
     assert!(err.contains("--drop-rate 1.5"), "{err}");
+
+    // A given reference puts every cell on its scale; the float actor's return is still reported.
+    let one = Axes {
+        latency: vec![1],
+        drop_rate: vec![0.3],
+        ..axes.clone()
+    };
+    let given = robustness::run(&opts, &one, Reference::Given(1000.0), |_, _, _| {}).unwrap();
+    assert_eq!(
+        (given.reference, given.float_nominal),
+        (1000.0, r.float_nominal)
+    );
+    assert_eq!(given.cells[0].mean, r.cells[3].mean);
+    assert_eq!(given.cells[0].relative, r.cells[3].mean / 1000.0);
+    let err = robustness::run(&opts, &one, Reference::Given(0.0), |_, _, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("reference return"), "{err}");
 }
