@@ -60,6 +60,9 @@ pub struct ExportReport {
     pub method: String,
     /// Env steps the actor was trained for.
     pub steps: u64,
+    /// Encoder neurons whose trained width collapsed, exported at the smallest deployable one
+    /// ([`crate::spiking::EXPORTED_MIN_ENC_SIGMA`]).
+    pub collapsed_encoder_widths: usize,
     /// The measured returns, activity and energy.
     #[serde(flatten)]
     pub returns: ModelReturns,
@@ -163,7 +166,7 @@ pub fn export(
     for p in [out, report.as_path()] {
         refuse_existing(p, force)?;
     }
-    let (ck, spec) = trained_spec(run)?;
+    let (ck, spec, collapsed) = trained_spec(run)?;
     let cfg = &ck.meta.config;
     let returns = evaluate_model(&spec.to_bytes(format)?, &cfg.env, cfg.seed + 100, episodes)?;
     let (method, version) = (cfg.method(), trainer_version());
@@ -187,6 +190,7 @@ pub fn export(
         env: cfg.env.clone(),
         method,
         steps: ck.meta.t,
+        collapsed_encoder_widths: collapsed,
         returns,
     })
 }
@@ -203,7 +207,7 @@ fn refuse_existing(path: &Path, force: bool) -> Result<()> {
 }
 
 /// The run's checkpoint and its spiking actor as a model spec (with the loop record).
-fn trained_spec(run: &Path) -> Result<(Checkpoint, ModelSpec)> {
+fn trained_spec(run: &Path) -> Result<(Checkpoint, ModelSpec, usize)> {
     let ck = Checkpoint::load(&run.join(CHECKPOINT))?;
     let cfg = &ck.meta.config;
     if cfg.actor.neuron().is_none() {
@@ -219,7 +223,8 @@ fn trained_spec(run: &Path) -> Result<(Checkpoint, ModelSpec)> {
         control: cfg.conditions.record(),
         ..actor.to_model_spec(&shape.low, &shape.high)
     };
-    Ok((ck, spec))
+    let collapsed = actor.collapsed_encoder_widths();
+    Ok((ck, spec, collapsed))
 }
 
 /// The run folder's name as recorded in provenance.
@@ -272,7 +277,7 @@ pub fn export_nir(source: NirSource<'_>, out: &Path, force: bool) -> Result<NirR
             format,
             episodes,
         } => {
-            let (ck, spec) = trained_spec(dir)?;
+            let (ck, spec, _) = trained_spec(dir)?;
             let cfg = &ck.meta.config;
             let plain = AlignedBuf::new(&spec.to_bytes(format)?);
             let returns = float_returns(

@@ -603,6 +603,14 @@ fn main() -> anyhow::Result<()> {
                 r.env,
                 r.steps
             );
+            if r.collapsed_encoder_widths > 0 {
+                println!(
+                    "{} encoder widths had collapsed below {:e}: exported at it (the returns \
+                     below are the exported file's)",
+                    r.collapsed_encoder_widths,
+                    host_trainer::spiking::EXPORTED_MIN_ENC_SIGMA
+                );
+            }
             print_returns(&r.returns, episodes);
             write_json_report(&out.with_extension("json"), &r)
         }

@@ -38,7 +38,7 @@ pub use arch::{Architecture, Decoder, Encoder};
 pub use control::{ActionHistory, LoopRecord, MAX_HISTORY, MAX_HISTORY_VALUES};
 pub use crc::crc32;
 pub use energy::{Energy, EnergyModel};
-pub use model::{Aligned, Model, ModelError, Provenance, WeightFormat};
+pub use model::{Aligned, MIN_ENC_SIGMA, Model, ModelError, Provenance, WeightFormat};
 pub use network::{
     Actor, Counters, F32Actor, F32Path, FixedActor, FixedPath, InferError, Propagation, Workspace,
 };

@@ -11,6 +11,10 @@ use crate::neuron::{NeuronKind, NeuronParams};
 use heapless::Vec as HVec;
 use serde::{Deserialize, Serialize};
 
+/// Encoder widths at or below this (in magnitude) are refused: the fixed-point path takes 1/σ
+/// in Q15.16, and such a neuron fires only where the observation equals its mean.
+pub const MIN_ENC_SIGMA: f32 = 1e-4;
+
 /// First four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"SNNM";
 /// The newest format version this build reads and writes (version 4: a loop record).
@@ -663,7 +667,7 @@ impl<'a> Model<'a> {
         }
         all_finite(self.enc_mu, "encoder means")?;
         all_finite(self.enc_sigma, "encoder widths")?;
-        if self.enc_sigma.iter().any(|s| s.abs() <= 1e-4) {
+        if self.enc_sigma.iter().any(|s| s.abs() <= MIN_ENC_SIGMA) {
             return Err(ModelError::ParamOutOfRange("encoder widths"));
         }
         for layer in &self.layers {

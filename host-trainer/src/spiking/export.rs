@@ -1,10 +1,17 @@
 //! The trained actor as snn-core's model description, the input of the model-file writer.
 
 use super::SpikingActor;
-use snn_core::{LayerSpec, ModelSpec};
+use snn_core::{LayerSpec, MIN_ENC_SIGMA, ModelSpec};
+
+/// The width an encoder neuron whose trained width collapsed is exported with: twice the
+/// smallest the loader accepts. Such a neuron fires only where the observation equals its mean,
+/// at either width (its window grows from under 3·σ to 6e-4 in tanh units), so the actor is the
+/// same in effect; the export's f32 and fixed-point returns are measured on the clamped file.
+pub const EXPORTED_MIN_ENC_SIGMA: f32 = 2.0 * MIN_ENC_SIGMA;
 
 impl SpikingActor {
-    /// The actor as snn-core's model description (weights transposed to per-presynaptic rows).
+    /// The actor as snn-core's model description (weights transposed to per-presynaptic rows;
+    /// encoder widths below [`EXPORTED_MIN_ENC_SIGMA`] raised to it, sign kept).
     pub fn to_model_spec(&self, action_low: &[f32], action_high: &[f32]) -> ModelSpec {
         let p = &self.params.values;
         let layers = self
@@ -33,7 +40,16 @@ impl SpikingActor {
             dec_pop: self.config.dec_pop,
             enc_threshold: self.config.enc_threshold,
             enc_mu: p[self.enc_mu.clone()].to_vec(),
-            enc_sigma: p[self.enc_sigma.clone()].to_vec(),
+            enc_sigma: p[self.enc_sigma.clone()]
+                .iter()
+                .map(|&s| {
+                    if s.abs() < EXPORTED_MIN_ENC_SIGMA {
+                        EXPORTED_MIN_ENC_SIGMA.copysign(s)
+                    } else {
+                        s
+                    }
+                })
+                .collect(),
             layers,
             dec_w: p[self.dec_w.clone()].to_vec(),
             dec_b: p[self.dec_b.clone()].to_vec(),
@@ -46,5 +62,49 @@ impl SpikingActor {
             }),
             control: snn_core::LoopRecord::NOMINAL,
         }
+    }
+
+    /// Encoder neurons whose trained width is below [`EXPORTED_MIN_ENC_SIGMA`] (exported at it).
+    pub fn collapsed_encoder_widths(&self) -> usize {
+        self.params.values[self.enc_sigma.clone()]
+            .iter()
+            .filter(|s| s.abs() < EXPORTED_MIN_ENC_SIGMA)
+            .count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::TanhScale;
+    use crate::spiking::SpikingConfig;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use snn_core::{AlignedBuf, NeuronKind, WeightFormat};
+
+    #[test]
+    fn collapsed_encoder_widths_are_exported_at_the_smallest_deployable_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let bounds = TanhScale::symmetric(1.0, 2).unwrap();
+        let cfg = SpikingConfig::reference(NeuronKind::Lif);
+        let mut a = SpikingActor::new(4, bounds, cfg, 1, &mut rng).unwrap();
+        let sigma = a.enc_sigma.clone();
+        let trained: Vec<f32> = a.params.values[sigma.clone()].to_vec();
+        a.params.values[sigma.start] = 3e-6;
+        a.params.values[sigma.start + 1] = -0.0;
+        a.params.values[sigma.start + 2] = -1.5e-4;
+        assert_eq!(a.collapsed_encoder_widths(), 3);
+        let spec = a.to_model_spec(&[-1.0; 2], &[1.0; 2]);
+        let floor = EXPORTED_MIN_ENC_SIGMA;
+        assert_eq!(&spec.enc_sigma[..3], &[floor, -floor, -floor]);
+        assert_eq!(
+            &spec.enc_sigma[3..],
+            &trained[3..],
+            "other widths are kept as trained"
+        );
+        let bytes = spec.to_bytes(WeightFormat::I16).unwrap();
+        AlignedBuf::new(&bytes)
+            .model()
+            .expect("the loader accepts the exported widths");
     }
 }

@@ -16,6 +16,8 @@ mod bptt;
 mod export;
 mod forward;
 
+pub use export::EXPORTED_MIN_ENC_SIGMA;
+
 use crate::nn::params::Init;
 use crate::nn::{Linear, NnError, ParamBuf, ParamLayout, TanhScale};
 use rand::Rng;
