@@ -42,7 +42,10 @@ fn mean_return(path: &Path, latency: usize, faults: FaultConfig) -> (f64, Vec<f6
         ..RunOptions::new(path, Backend::Host)
     };
     let r = report::run(&opts).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    (r.hil_mean, r.episodes.iter().map(|e| e.hil_return).collect())
+    (
+        r.hil_mean,
+        r.episodes.iter().map(|e| e.hil_return).collect(),
+    )
 }
 
 #[test]
@@ -57,7 +60,11 @@ fn hil_fault_aware_idp_actors_keep_their_return_in_their_loop() {
         // One command of history per period of delay, and at least the held one where frames
         // can be lost (loop_conditions::LoopConditions::history).
         let lossy = c.drop_rate > 0.0 || c.corrupt_rate > 0.0;
-        assert_eq!(c.history, c.latency.max(lossy as u8), "{name}: command history");
+        assert_eq!(
+            c.history,
+            c.latency.max(lossy as u8),
+            "{name}: command history"
+        );
         let latency = c.latency as usize;
         let faults = FaultConfig {
             noise: c.noise as f64,
