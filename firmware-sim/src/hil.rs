@@ -12,8 +12,8 @@
 
 use crate::controller::{Controller, ControllerError, Cost};
 use crate::footprint::FootprintError;
+use crate::link::FrameLink;
 use crate::qemu::QemuMcu;
-use crate::serial::SerialMcu;
 use hil_link::{Activity, Actuation, MAX_FRAME, MAX_RAW, REJECTED_SEQ, Request, Response};
 use loop_conditions::{
     Adc, ConditionsError, FaultConfig, LoopConditions, PlantLoop, Pwm, WireFate, corrupt,
@@ -125,7 +125,7 @@ impl FramePeer for QemuMcu {
     }
 }
 
-impl FramePeer for SerialMcu {
+impl FramePeer for FrameLink {
     fn send_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError> {
         self.transact_frame(frame)
     }

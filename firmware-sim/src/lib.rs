@@ -27,4 +27,4 @@ pub use host::HostMcu;
 pub use link::{FrameLink, LinkStats};
 pub use qemu::{QemuConfig, QemuLink, QemuMcu, QemuProcess};
 pub use report::{Backend, RunOptions, RunReport};
-pub use serial::{SerialMcu, SerialPort};
+pub use serial::SerialPort;

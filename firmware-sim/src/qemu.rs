@@ -114,9 +114,14 @@ pub struct QemuMcu {
     link: FrameLink,
 }
 
+/// Guest instructions of `ticks` SysTick ticks under `-icount shift=0`.
+pub const fn guest_instructions(ticks: u64) -> u64 {
+    ticks * INSNS_PER_TICK
+}
+
 /// The ticks the firmware reports under QEMU, as guest instructions.
 fn instructions(ticks: u64) -> Cost {
-    Cost::Instructions(ticks * INSNS_PER_TICK)
+    Cost::Instructions(guest_instructions(ticks))
 }
 
 fn mkfifo(path: &Path) -> Result<(), ControllerError> {

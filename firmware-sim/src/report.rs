@@ -8,8 +8,9 @@ use crate::controller::Controller;
 use crate::footprint::{FootprintError, footprint};
 use crate::hil::{Episode, Hil, HilConfig, HilError, InProcessLink, Link};
 use crate::host::HostMcu;
-use crate::qemu::{INSNS_PER_TICK, QemuConfig, QemuMcu};
-use crate::serial::SerialMcu;
+use crate::link::FrameLink;
+use crate::qemu::{QemuConfig, QemuMcu, guest_instructions};
+use crate::serial;
 use hil_link::{F32Workspace, Status, TickSource};
 use loop_conditions::FaultConfig;
 use loop_conditions::{Adc, LoopConditions, Pwm};
@@ -32,7 +33,7 @@ pub enum Backend {
     Host,
     /// The Cortex-M4F firmware under QEMU ([`QemuMcu`]).
     Qemu,
-    /// The firmware behind a serial port: a board, or QEMU's UART as a pty ([`SerialMcu`]).
+    /// The firmware behind a serial port: a board, or QEMU's UART as a pty ([`serial::connect`]).
     Serial,
 }
 
@@ -437,7 +438,7 @@ pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<Built, HilError> {
             let so = opts.serial.as_ref().ok_or(HilError::Config(
                 "the serial backend needs a port (--port PATH)".into(),
             ))?;
-            let mut mcu = SerialMcu::open(&so.port, so.baud, so.timeout)?;
+            let mut mcu = serial::connect(&so.port, so.baud, so.timeout)?;
             let status = load_unless_embedded(&mut mcu, buf.bytes())?;
             (Box::new(mcu), None, Some(status))
         }
@@ -447,7 +448,7 @@ pub fn build(opts: &RunOptions, env: &dyn Env) -> Result<Built, HilError> {
 
 /// Uploads `bytes` to a board unless its firmware already serves that very file: an
 /// embedded-only firmware (a deployed controller) takes no uploads.
-fn load_unless_embedded(mcu: &mut SerialMcu, bytes: &[u8]) -> Result<Status, HilError> {
+fn load_unless_embedded(mcu: &mut FrameLink, bytes: &[u8]) -> Result<Status, HilError> {
     let status = mcu.status()?;
     if status.model_crc == hil_link::model_crc(bytes) && status.model_len as usize == bytes.len() {
         return Ok(status);
@@ -529,8 +530,8 @@ pub fn run_with_progress(
     let serial = opts.backend == Backend::Serial;
     let per_inference = PerInference {
         inferences: total.inferences,
-        instructions: qemu.then(|| (total.ticks * INSNS_PER_TICK) as f64 / n),
-        max_instructions: qemu.then_some(total.max_ticks * INSNS_PER_TICK),
+        instructions: qemu.then(|| guest_instructions(total.ticks) as f64 / n),
+        max_instructions: qemu.then_some(guest_instructions(total.max_ticks)),
         core_ticks: serial.then(|| total.ticks as f64 / n),
         max_core_ticks: serial.then_some(total.max_ticks),
         clock: status.filter(|_| serial).map(|s| ClockReport {

@@ -6,9 +6,9 @@
 //! a silent board, a wrong baud rate or line noise ends in a timeout or in counted rejected
 //! frames, never in a hang.
 
-use crate::controller::{Controller, ControllerError, Cost, Inference};
-use crate::link::{FrameLink, LinkStats};
-use hil_link::{Observation, Propagation, Response, Status};
+use crate::controller::{Controller, ControllerError, Cost};
+use crate::link::FrameLink;
+use hil_link::Status;
 use std::fs::{File, OpenOptions};
 use std::io::ErrorKind;
 use std::os::fd::AsRawFd;
@@ -137,89 +137,38 @@ impl SerialPort {
     }
 }
 
-/// A board (or QEMU's UART) running the firmware, behind a serial port.
-pub struct SerialMcu {
-    link: FrameLink,
-    path: PathBuf,
+/// Opens a board (or QEMU's UART) at `path` and `baud` and checks that its firmware answers
+/// within `timeout`: the frame link to it, a [`Controller`] whose costs are core ticks.
+pub fn connect(path: &Path, baud: u32, timeout: Duration) -> Result<FrameLink, ControllerError> {
+    let mut link = SerialPort::open(path, baud)?.into_link(timeout, Cost::CoreTicks)?;
+    handshake(&mut link, path, baud)?;
+    Ok(link)
 }
 
-impl SerialMcu {
-    /// Opens `path` at `baud` and checks that the firmware answers within `timeout`.
-    pub fn open(path: &Path, baud: u32, timeout: Duration) -> Result<Self, ControllerError> {
-        let port = SerialPort::open(path, baud)?;
-        let link = port.into_link(timeout, Cost::CoreTicks)?;
-        let mut mcu = SerialMcu {
-            link,
-            path: path.to_path_buf(),
-        };
-        mcu.handshake(baud)?;
-        Ok(mcu)
-    }
-
-    /// The first Status: a reply to the garbage the resync ended may come first (rejected), so
-    /// a few tries; silence means no firmware or the wrong rate.
-    fn handshake(&mut self, baud: u32) -> Result<Status, ControllerError> {
-        let deadline = Instant::now() + self.link.timeout() * 3;
-        loop {
-            match self.link.status() {
-                Ok(s) => return Ok(s),
-                // A firmware that refused its model still answers, with error frames.
-                Err(ControllerError::Firmware(e)) => return Err(ControllerError::Firmware(e)),
-                Err(ControllerError::Timeout { after }) => {
-                    return Err(ControllerError::Serial {
-                        path: self.path.clone(),
-                        reason: format!(
-                            "no reply within {after:?}: is the firmware running, and at {baud} baud?"
-                        ),
-                    });
-                }
-                Err(e) if Instant::now() >= deadline => {
-                    return Err(ControllerError::Serial {
-                        path: self.path.clone(),
-                        reason: format!(
-                            "no valid reply ({e}): line noise, or a rate other than {baud} baud?"
-                        ),
-                    });
-                }
-                Err(_) => self.link.discard_pending(),
+/// The first Status: a reply to the garbage the resync ended may come first (rejected), so a few
+/// tries; silence means no firmware or the wrong rate.
+fn handshake(link: &mut FrameLink, path: &Path, baud: u32) -> Result<Status, ControllerError> {
+    let fail = |reason: String| ControllerError::Serial {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let deadline = Instant::now() + link.timeout() * 3;
+    loop {
+        match link.status() {
+            Ok(s) => return Ok(s),
+            // A firmware that refused its model still answers, with error frames.
+            Err(ControllerError::Firmware(e)) => return Err(ControllerError::Firmware(e)),
+            Err(ControllerError::Timeout { after }) => {
+                return Err(fail(format!(
+                    "no reply within {after:?}: is the firmware running, and at {baud} baud?"
+                )));
             }
+            Err(e) if Instant::now() >= deadline => {
+                return Err(fail(format!(
+                    "no valid reply ({e}): line noise, or a rate other than {baud} baud?"
+                )));
+            }
+            Err(_) => link.discard_pending(),
         }
-    }
-
-    /// Traffic so far.
-    pub fn stats(&self) -> LinkStats {
-        self.link.stats()
-    }
-
-    /// Sends pre-encoded frame bytes as they are and returns the next reply with its sequence
-    /// number (the HIL's frames may be corrupted on purpose).
-    pub fn transact_frame(&mut self, frame: &[u8]) -> Result<(u16, Response), ControllerError> {
-        self.link.transact_frame(frame)
-    }
-}
-
-impl Controller for SerialMcu {
-    fn status(&mut self) -> Result<Status, ControllerError> {
-        self.link.status()
-    }
-
-    fn load_model(&mut self, bytes: &[u8]) -> Result<Status, ControllerError> {
-        self.link.load_model(bytes)
-    }
-
-    fn reset(&mut self, seq: u16) -> Result<Status, ControllerError> {
-        self.link.reset(seq)
-    }
-
-    fn sense(&mut self, seq: u16, obs: &Observation) -> Result<Inference, ControllerError> {
-        self.link.sense(seq, obs)
-    }
-
-    fn bench(
-        &mut self,
-        obs_bits: &[i32],
-        kernel: Propagation,
-    ) -> Result<Inference, ControllerError> {
-        self.link.bench(obs_bits, kernel)
     }
 }

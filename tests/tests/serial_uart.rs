@@ -7,7 +7,7 @@ use firmware_sim::hil::{Episode, Hil, HilConfig};
 use firmware_sim::report::{self, Backend, DEFAULT_ACT_BITS, DEFAULT_OBS_BITS, RunOptions};
 use firmware_sim::report::{RunReport, SerialOptions};
 use firmware_sim::serial::DEFAULT_BAUD;
-use firmware_sim::{Controller, QemuConfig, QemuLink, QemuMcu, QemuProcess, SerialMcu, SerialPort};
+use firmware_sim::{Controller, QemuConfig, QemuLink, QemuMcu, QemuProcess, SerialPort};
 use loop_conditions::{Adc, FaultConfig, Pwm, default_obs_range};
 use mujoco_tasks::{self as env, Env};
 use std::io::{Read, Write};
@@ -173,7 +173,7 @@ fn pty_pair() -> (std::fs::File, PathBuf) {
 
 fn serial_error(path: &Path, baud: u32, timeout: Duration) -> String {
     let start = Instant::now();
-    let err = match SerialMcu::open(path, baud, timeout) {
+    let err = match firmware_sim::serial::connect(path, baud, timeout) {
         Ok(_) => panic!("{} opened as a board", path.display()),
         Err(e) => e.to_string(),
     };
