@@ -29,6 +29,8 @@ pub trait Actor: Clone + Send {
     fn obs_dim(&self) -> usize;
     /// Threads for products the actor computes itself (those through a [`Gemm`] follow the engine).
     fn set_threads(&mut self, _threads: usize) {}
+    /// Brings parameters an optimiser step left outside what the deployed actor accepts back in.
+    fn keep_deployable(&mut self) {}
 }
 
 impl Actor for MlpActor {
@@ -79,6 +81,9 @@ impl Actor for SpikingActor {
     }
     fn set_threads(&mut self, threads: usize) {
         SpikingActor::set_threads(self, threads)
+    }
+    fn keep_deployable(&mut self) {
+        SpikingActor::keep_encoder_widths_exportable(self)
     }
 }
 
@@ -398,6 +403,7 @@ impl<A: Actor> Td3<A> {
             self.actor.backward(&ka, d_act);
             self.actor_adam
                 .step_with(self.actor.params_mut(), plan.threads);
+            self.actor.keep_deployable();
             let tau = self.hyper.tau;
             self.critic_target
                 .params

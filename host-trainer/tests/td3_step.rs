@@ -300,3 +300,55 @@ fn actor_and_targets_move_every_d_steps_and_targets_by_tau() {
         );
     }
 }
+
+#[test]
+fn an_actor_update_keeps_every_encoder_width_exportable() {
+    use host_trainer::spiking::{EXPORTED_MIN_ENC_SIGMA, SpikingActor, SpikingConfig};
+    use snn_core::NeuronKind;
+    let hyper = Hyper {
+        batch_size: ROWS,
+        policy_freq: 1,
+        ..Hyper::default()
+    };
+    let spiking = |seed| {
+        let cfg = SpikingConfig::reference(NeuronKind::Lif);
+        SpikingActor::new(OBS, bounds(), cfg, ROWS, &mut rng(seed)).unwrap()
+    };
+    let mut online = spiking(1);
+    let (_, sigma) = online.encoder_ranges();
+    // Widths an optimiser step drove to the edge of (or through) zero.
+    online.params.values[sigma.start] = 1e-6;
+    online.params.values[sigma.start + 1] = -3e-5;
+    let critic = TwinCritic::new(OBS, LOW.len(), &[16, 16], ROWS, &mut rng(2)).unwrap();
+    let config = Td3Config {
+        hyper,
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
+        threads: 1,
+    };
+    let mut td3 = Td3::new(
+        online,
+        critic,
+        Target::Polyak(spiking(4)),
+        (&LOW, &HIGH),
+        &config,
+    )
+    .unwrap();
+    let before = td3.actor.params.values[sigma.clone()].to_vec();
+    td3.train_step(&replay(), &mut rng(9));
+    let after = &td3.actor.params.values[sigma.clone()];
+    assert!(
+        after.iter().all(|s| s.abs() >= EXPORTED_MIN_ENC_SIGMA),
+        "a width below the floor after the step: {after:?}"
+    );
+    assert_eq!(after[0], EXPORTED_MIN_ENC_SIGMA);
+    assert_eq!(after[1], -EXPORTED_MIN_ENC_SIGMA, "the sign is kept");
+    assert_ne!(&after[2..], &before[2..], "the other widths train freely");
+    assert!(
+        after[2..]
+            .iter()
+            .zip(&before[2..])
+            .all(|(a, b)| (a - b).abs() < 1e-2),
+        "one Adam step moves a width by about the learning rate"
+    );
+}

@@ -7,9 +7,22 @@ use snn_core::{LayerSpec, MIN_ENC_SIGMA, ModelSpec};
 /// smallest the loader accepts. Such a neuron fires only where the observation equals its mean,
 /// at either width (its window grows from under 3·σ to 6e-4 in tanh units), so the actor is the
 /// same in effect; the export's f32 and fixed-point returns are measured on the clamped file.
+/// Training keeps widths at or above it ([`SpikingActor::keep_encoder_widths_exportable`]); the
+/// export's clamp is for checkpoints trained before it did.
 pub const EXPORTED_MIN_ENC_SIGMA: f32 = 2.0 * MIN_ENC_SIGMA;
 
 impl SpikingActor {
+    /// Raises encoder widths below [`EXPORTED_MIN_ENC_SIGMA`] to it, sign kept: Adam can drive a
+    /// width toward zero, where the stimulation's gradient in σ explodes and the loader refuses
+    /// the file, so training keeps every width exportable.
+    pub fn keep_encoder_widths_exportable(&mut self) {
+        for s in &mut self.params.values[self.enc_sigma.clone()] {
+            if s.abs() < EXPORTED_MIN_ENC_SIGMA {
+                *s = EXPORTED_MIN_ENC_SIGMA.copysign(*s);
+            }
+        }
+    }
+
     /// The actor as snn-core's model description (weights transposed to per-presynaptic rows;
     /// encoder widths below [`EXPORTED_MIN_ENC_SIGMA`] raised to it, sign kept).
     pub fn to_model_spec(&self, action_low: &[f32], action_high: &[f32]) -> ModelSpec {
