@@ -35,6 +35,9 @@ pub enum Command {
         /// Run folder (with checkpoint.bin).
         #[arg(long, required_unless_present = "model", conflicts_with = "model")]
         run: Option<PathBuf>,
+        /// The run's best-evaluated actor (best-actor.bin) instead of its last checkpoint's.
+        #[arg(long, requires = "run")]
+        best: bool,
         /// Exported model file; evaluated on the env it records (or `--env` for older files).
         #[arg(long)]
         model: Option<PathBuf>,
@@ -73,6 +76,9 @@ pub enum Command {
         /// Run folder (with checkpoint.bin).
         #[arg(long, required_unless_present = "model", conflicts_with = "model")]
         run: Option<PathBuf>,
+        /// The run's best-evaluated actor (best-actor.bin) instead of its last checkpoint's.
+        #[arg(long, requires = "run")]
+        best: bool,
         /// With --format nir: an exported model file to convert instead of a run, as stored.
         #[arg(long)]
         model: Option<PathBuf>,

@@ -4,7 +4,7 @@ use crate::checkpoint::Checkpoint;
 use crate::checkpoint::state::restore_actor;
 use crate::control_loop::LoopedEnv;
 use crate::learner::{ann_actor, env_shape, spiking_actor};
-use crate::run_dir::CHECKPOINT;
+use crate::run_dir::Snapshot;
 use crate::td3::Actor;
 use crate::td3::GemmPlan;
 use anyhow::Result;
@@ -76,10 +76,14 @@ pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     (m, v.sqrt())
 }
 
-/// Evaluates the actor of the run in `dir` (from its checkpoint) on `episodes` episodes, seed+100,
-/// in the loop it was trained in.
-pub fn evaluate_run(dir: &Path, episodes: usize) -> Result<(Vec<f64>, Vec<usize>)> {
-    let ck = Checkpoint::load(&dir.join(CHECKPOINT))?;
+/// Evaluates the actor `which` of the run in `dir` on `episodes` episodes, seed+100, in the loop
+/// it was trained in (the run's own evaluations, so the best actor repeats its logged return).
+pub fn evaluate_run(
+    dir: &Path,
+    which: Snapshot,
+    episodes: usize,
+) -> Result<(Vec<f64>, Vec<usize>)> {
+    let ck = Checkpoint::load(&which.path(dir))?;
     let cfg = &ck.meta.config;
     let shape = env_shape(cfg)?;
     fn run<A: Actor>(

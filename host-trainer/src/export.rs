@@ -10,7 +10,7 @@ use crate::checkpoint::Checkpoint;
 use crate::checkpoint::state::restore_actor;
 use crate::evaluate::{EvalLoop, evaluate, mean_std};
 use crate::learner::{env_shape, spiking_actor};
-use crate::run_dir::{CHECKPOINT, write_atomic};
+use crate::run_dir::{Snapshot, write_atomic};
 use crate::version::trainer_version;
 use anyhow::{Context, Result, bail};
 use hil_link::ControllerWorkspace;
@@ -144,10 +144,11 @@ pub fn evaluate_model(bytes: &[u8], env: &str, seed: u64, episodes: usize) -> Re
     })
 }
 
-/// Writes the actor of the run in `run` to `out` with `format` weights, after evaluating both
-/// paths; an existing `out` is replaced only with `force`.
+/// Writes the actor `which` of the run in `run` to `out` with `format` weights, after evaluating
+/// both paths; an existing `out` is replaced only with `force`.
 pub fn export(
     run: &Path,
+    which: Snapshot,
     out: &Path,
     format: WeightFormat,
     episodes: usize,
@@ -166,7 +167,7 @@ pub fn export(
     for p in [out, report.as_path()] {
         refuse_existing(p, force)?;
     }
-    let (ck, spec, collapsed) = trained_spec(run)?;
+    let (ck, spec, collapsed) = trained_spec(run, which)?;
     let cfg = &ck.meta.config;
     let returns = evaluate_model(&spec.to_bytes(format)?, &cfg.env, cfg.seed + 100, episodes)?;
     let (method, version) = (cfg.method(), trainer_version());
@@ -207,8 +208,8 @@ fn refuse_existing(path: &Path, force: bool) -> Result<()> {
 }
 
 /// The run's checkpoint and its spiking actor as a model spec (with the loop record).
-fn trained_spec(run: &Path) -> Result<(Checkpoint, ModelSpec, usize)> {
-    let ck = Checkpoint::load(&run.join(CHECKPOINT))?;
+fn trained_spec(run: &Path, which: Snapshot) -> Result<(Checkpoint, ModelSpec, usize)> {
+    let ck = Checkpoint::load(&which.path(run))?;
     let cfg = &ck.meta.config;
     if cfg.actor.neuron().is_none() {
         bail!(
@@ -243,6 +244,8 @@ pub enum NirSource<'a> {
     Run {
         /// The run folder (with checkpoint.bin).
         dir: &'a Path,
+        /// Which of its actors.
+        which: Snapshot,
         /// Weights the graph carries.
         format: WeightFormat,
         /// Evaluation episodes of the f32 actor.
@@ -274,10 +277,11 @@ pub fn export_nir(source: NirSource<'_>, out: &Path, force: bool) -> Result<NirR
     let (bytes, float_returns) = match source {
         NirSource::Run {
             dir,
+            which,
             format,
             episodes,
         } => {
-            let (ck, spec, _) = trained_spec(dir)?;
+            let (ck, spec, _) = trained_spec(dir, which)?;
             let cfg = &ck.meta.config;
             let plain = AlignedBuf::new(&spec.to_bytes(format)?);
             let returns = float_returns(

@@ -12,7 +12,7 @@ use hil_link::Quant;
 use host_trainer::config::TrainConfig;
 use host_trainer::evaluate::{evaluate_run, mean_std};
 use host_trainer::export;
-use host_trainer::run_dir::write_atomic;
+use host_trainer::run_dir::{Snapshot, write_atomic};
 use host_trainer::train::{self, Progress, RunControl};
 use mujoco_tasks::{self as env, ReplayInput};
 use serde::Serialize;
@@ -325,7 +325,7 @@ fn print_returns(r: &export::ModelReturns, episodes: usize) {
 
 /// `export --format nir`: from a run (f32 weights unless `--quant`) or a model file (as stored).
 fn export_nir(
-    run: Option<&Path>,
+    run: Option<(&Path, Snapshot)>,
     model: Option<&Path>,
     out: &Path,
     quant: Option<Quant>,
@@ -333,8 +333,9 @@ fn export_nir(
     force: bool,
 ) -> anyhow::Result<()> {
     let source = match (run, model) {
-        (Some(dir), _) => export::NirSource::Run {
+        (Some((dir, which)), _) => export::NirSource::Run {
             dir,
+            which,
             format: quant.map_or(WeightFormat::F32, WeightFormat::from),
             episodes,
         },
@@ -519,6 +520,7 @@ fn main() -> anyhow::Result<()> {
         }
         Some(Command::Eval {
             run,
+            best,
             model,
             env,
             allow_env_mismatch,
@@ -526,7 +528,7 @@ fn main() -> anyhow::Result<()> {
             episodes,
         }) => match (run, model) {
             (Some(run), _) => {
-                let (returns, lens) = evaluate_run(&run, episodes)?;
+                let (returns, lens) = evaluate_run(&run, Snapshot::from_best(best), episodes)?;
                 let (m, sd) = mean_std(&returns);
                 let mean_len = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
                 println!(
@@ -568,6 +570,7 @@ fn main() -> anyhow::Result<()> {
         }
         Some(Command::Export {
             run,
+            best,
             model,
             out,
             format: ExportFormat::Nir,
@@ -575,7 +578,7 @@ fn main() -> anyhow::Result<()> {
             episodes,
             force,
         }) => export_nir(
-            run.as_deref(),
+            run.as_deref().map(|r| (r, Snapshot::from_best(best))),
             model.as_deref(),
             &out,
             quant,
@@ -584,6 +587,7 @@ fn main() -> anyhow::Result<()> {
         ),
         Some(Command::Export {
             run,
+            best,
             out,
             quant,
             episodes,
@@ -594,7 +598,14 @@ fn main() -> anyhow::Result<()> {
                 run.context("--model converts a model file to a NIR graph: add --format nir")?;
             let quant = quant.unwrap_or(Quant::I16);
             let format = WeightFormat::from(quant);
-            let r = export::export(&run, &out, format, episodes, force)?;
+            let r = export::export(
+                &run,
+                Snapshot::from_best(best),
+                &out,
+                format,
+                episodes,
+                force,
+            )?;
             println!(
                 "wrote {} ({} bytes, {quant:?} weights; {} {} after {} env steps)",
                 out.display(),

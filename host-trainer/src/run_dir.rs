@@ -14,8 +14,44 @@ pub const EVALS_NOMINAL: &str = "evals-nominal.csv";
 pub const METRICS: &str = "metrics.csv";
 /// Checkpoint of everything the run needs to continue.
 pub const CHECKPOINT: &str = "checkpoint.bin";
+/// The online actor at the evaluation with the highest mean return so far (a checkpoint holding
+/// only the actor): TD3's returns swing by thousands between evaluations, so the last
+/// checkpoint is often not the actor a user wants to deploy.
+pub const BEST_ACTOR: &str = "best-actor.bin";
 /// The files a run writes; any of them marks a folder as holding a run.
-pub const RUN_FILES: [&str; 5] = [CONFIG, EVALS, EVALS_NOMINAL, METRICS, CHECKPOINT];
+pub const RUN_FILES: [&str; 6] = [
+    CONFIG,
+    EVALS,
+    EVALS_NOMINAL,
+    METRICS,
+    CHECKPOINT,
+    BEST_ACTOR,
+];
+
+/// Which of a run's actors a command reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Snapshot {
+    /// The last checkpoint's ([`CHECKPOINT`]).
+    #[default]
+    Last,
+    /// The best-evaluated one ([`BEST_ACTOR`]).
+    Best,
+}
+
+impl Snapshot {
+    /// [`Snapshot::Best`] if `best` (a `--best` flag), else [`Snapshot::Last`].
+    pub fn from_best(best: bool) -> Self {
+        if best { Snapshot::Best } else { Snapshot::Last }
+    }
+
+    /// The file in a run folder that holds this actor.
+    pub fn path(self, run: &Path) -> PathBuf {
+        run.join(match self {
+            Snapshot::Last => CHECKPOINT,
+            Snapshot::Best => BEST_ACTOR,
+        })
+    }
+}
 
 /// Why a folder cannot take a new run.
 #[derive(Debug, thiserror::Error)]

@@ -4,7 +4,7 @@
 //! [`resume`] continues one from its checkpoint exactly (same seed, same result).
 
 use crate::checkpoint::Checkpoint;
-use crate::checkpoint::state::{RunState, restore, snapshot};
+use crate::checkpoint::state::{RunState, actor_snapshot, restore, snapshot};
 use crate::config::{ActorKind, TrainConfig};
 use crate::control_loop::LoopedEnv;
 use crate::evaluate::{EvalLoop, evaluate};
@@ -12,7 +12,7 @@ use crate::learner::{build_ann, build_spiking, rng_for};
 use crate::logs::{EvalRow, IntervalSums, MetricRow, evals_csv, metrics_csv};
 use crate::replay_buffer::ReplayBuffer;
 use crate::run_dir::{
-    CHECKPOINT, CONFIG, EVALS, EVALS_NOMINAL, METRICS, prepare_new_run, write_atomic,
+    BEST_ACTOR, CHECKPOINT, CONFIG, EVALS, EVALS_NOMINAL, METRICS, prepare_new_run, write_atomic,
 };
 use crate::td3::{Actor, Td3};
 use anyhow::Result;
@@ -212,6 +212,17 @@ fn run_loop<A: Actor>(
         Some(at) => eval_into(at, EVALS_NOMINAL, td3, step, evals),
         None => Ok(()),
     };
+    // The actor is kept at every evaluation that beats all earlier ones (the first included); a
+    // resumed run compares with the evaluations its checkpoint carries.
+    let best_path = cfg.out.join(BEST_ACTOR);
+    let keep_if_best = |td3: &Td3<A>, st: &RunState| -> Result<()> {
+        if let Some((last, earlier)) = st.evals.split_last()
+            && earlier.iter().all(|e| last.return_mean > e.return_mean)
+        {
+            actor_snapshot(cfg, td3, st).save(&best_path)?;
+        }
+        Ok(())
+    };
     let resumed = ck.is_some();
     let mut st = match ck {
         Some(ck) => {
@@ -250,6 +261,7 @@ fn run_loop<A: Actor>(
 
     let report = Reporter::new(ctl.progress, total, st.t);
     if !resumed {
+        keep_if_best(&td3, &st)?;
         report.evaluated(&st.evals, None);
     }
     let mut obs = vec![0f32; obs_dim];
@@ -356,6 +368,7 @@ fn run_loop<A: Actor>(
             let speed = (st.t - eval_start.1) as f64 / eval_start.0.elapsed().as_secs_f64();
             do_eval(&mut td3, st.t, &mut st.evals)?;
             do_nominal_eval(&mut td3, st.t, &mut st.nominal_evals)?;
+            keep_if_best(&td3, &st)?;
             report.evaluated(&st.evals, Some(speed));
             eval_start = (Instant::now(), st.t);
         }

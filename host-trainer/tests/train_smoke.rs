@@ -2,7 +2,9 @@
 
 use host_trainer::checkpoint::Checkpoint;
 use host_trainer::config::{ActorKind, TargetKind, TrainConfig};
-use host_trainer::run_dir::CHECKPOINT;
+use host_trainer::evaluate::evaluate_run;
+use host_trainer::logs::EvalRow;
+use host_trainer::run_dir::{BEST_ACTOR, CHECKPOINT, Snapshot};
 use host_trainer::train::{Progress, RunControl, resume, train};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -86,6 +88,54 @@ fn pt_lif_smoke_run_writes_logs_and_is_deterministic() {
     println!(
         "PT-LIF smoke: {:.1} training steps/s, evals {:?}",
         a.train_steps_per_s, a.evals
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_best_evaluated_actor_is_kept_and_repeats_its_logged_return() {
+    let dir = scratch("best");
+    let stop = AtomicBool::new(false);
+    let cfg = TrainConfig {
+        eval_every: 500,
+        ..short(ActorKind::Lif, TargetKind::Proxy, &dir)
+    };
+    let run = train(&cfg, &ctl(&stop, None)).unwrap();
+    let best = run
+        .evals
+        .iter()
+        .fold(None::<&EvalRow>, |b, e| match b {
+            Some(b) if b.return_mean >= e.return_mean => Some(b),
+            _ => Some(e),
+        })
+        .unwrap();
+    let kept = Checkpoint::load(&dir.join(BEST_ACTOR)).unwrap();
+    assert_eq!(
+        kept.meta.t, best.step,
+        "the first evaluation with the highest return: {:?}",
+        run.evals
+    );
+    assert_eq!(kept.meta.arrays.len(), 1, "the actor alone, no replay");
+    // The kept actor, evaluated afresh, returns exactly what the run logged for it; the last
+    // checkpoint's actor what the run logged last.
+    let episodes = cfg.eval_episodes;
+    let (r, l) = evaluate_run(&dir, Snapshot::Best, episodes).unwrap();
+    assert_eq!(EvalRow::of(best.step, &r, &l), *best);
+    let last = run.evals.last().unwrap();
+    let (r, l) = evaluate_run(&dir, Snapshot::Last, episodes).unwrap();
+    assert_eq!(EvalRow::of(last.step, &r, &l), *last);
+    let exported = host_trainer::export::export(
+        &dir,
+        Snapshot::Best,
+        &dir.join("best.snn"),
+        snn_core::WeightFormat::I16,
+        1,
+        false,
+    )
+    .unwrap();
+    assert_eq!(
+        exported.steps, best.step,
+        "the export says which actor it is"
     );
     std::fs::remove_dir_all(&dir).ok();
 }

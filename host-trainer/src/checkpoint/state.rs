@@ -65,30 +65,55 @@ pub fn snapshot<A: Actor>(cfg: &TrainConfig, td3: &Td3<A>, st: &RunState) -> Che
     for (name, a) in st.replay.arrays() {
         arrays.push((name.into(), a));
     }
+    Checkpoint {
+        meta: meta(cfg, td3, st, &arrays, steps),
+        data: arrays.into_iter().map(|(_, a)| a.to_vec()).collect(),
+    }
+}
+
+/// The online actor of a run alone ([`crate::run_dir::BEST_ACTOR`]): the header of
+/// [`snapshot`] with only the `actor` array, so it can be evaluated and exported but not resumed.
+pub fn actor_snapshot<A: Actor>(cfg: &TrainConfig, td3: &Td3<A>, st: &RunState) -> Checkpoint {
+    let arrays: Vec<(String, &[f32])> = vec![("actor".into(), &td3.actor.params().values)];
+    let meta = Meta {
+        episode: None,
+        loop_episode: None,
+        ..meta(cfg, td3, st, &arrays, Vec::new())
+    };
+    Checkpoint {
+        meta,
+        data: vec![td3.actor.params().values.clone()],
+    }
+}
+
+fn meta<A: Actor>(
+    cfg: &TrainConfig,
+    td3: &Td3<A>,
+    st: &RunState,
+    arrays: &[(String, &[f32])],
+    adam: Vec<(String, u64)>,
+) -> Meta {
     let (len, next) = st.replay.cursor();
     let rng = RngState {
         seed: st.rng.get_seed(),
         stream: st.rng.get_stream(),
         word_pos: st.rng.get_word_pos().to_string(),
     };
-    Checkpoint {
-        meta: Meta {
-            config: cfg.clone(),
-            t: st.t,
-            total_it: td3.total_it,
-            rng,
-            interval: st.interval,
-            evals: st.evals.clone(),
-            metrics: st.metrics.clone(),
-            replay: [st.replay.capacity(), len, next],
-            episode: st.episode.as_ref().map(|(e, _)| e.clone()),
-            loop_episode: st.episode.as_ref().map(|(_, l)| l.clone()),
-            episode_seed: st.episode_seed,
-            nominal_evals: st.nominal_evals.clone(),
-            adam: steps,
-            arrays: arrays.iter().map(|(n, a)| (n.clone(), a.len())).collect(),
-        },
-        data: arrays.into_iter().map(|(_, a)| a.to_vec()).collect(),
+    Meta {
+        config: cfg.clone(),
+        t: st.t,
+        total_it: td3.total_it,
+        rng,
+        interval: st.interval,
+        evals: st.evals.clone(),
+        metrics: st.metrics.clone(),
+        replay: [st.replay.capacity(), len, next],
+        episode: st.episode.as_ref().map(|(e, _)| e.clone()),
+        loop_episode: st.episode.as_ref().map(|(_, l)| l.clone()),
+        episode_seed: st.episode_seed,
+        nominal_evals: st.nominal_evals.clone(),
+        adam,
+        arrays: arrays.iter().map(|(n, a)| (n.clone(), a.len())).collect(),
     }
 }
 
