@@ -122,7 +122,7 @@ fn step_label(x: &f64) -> String {
     }
 }
 
-/// Groups runs by (env, method) and averages their curves (returns, or the `metric` column of
+/// Groups runs by (env, method, loop conditions when not ideal) and averages their curves (returns, or the `metric` column of
 /// metrics.csv) over the common steps; `runs` may name run folders or folders of them.
 pub fn curves(runs: &[PathBuf], metric: Option<&str>) -> Result<Vec<Curve>> {
     let runs = crate::run_dir::run_folders(runs)?;
@@ -133,8 +133,13 @@ pub fn curves(runs: &[PathBuf], metric: Option<&str>) -> Result<Vec<Curve>> {
             .with_context(|| format!("reading {}", cfg_path.display()))?;
         let cfg: TrainConfig =
             toml::from_str(&text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+        let method = if cfg.conditions.is_nominal() {
+            cfg.method()
+        } else {
+            format!("{} [{}]", cfg.method(), cfg.conditions.label())
+        };
         groups
-            .entry((cfg.env.clone(), cfg.method()))
+            .entry((cfg.env.clone(), method))
             .or_default()
             .push(read_series(dir, metric)?);
     }

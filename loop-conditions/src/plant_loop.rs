@@ -103,6 +103,42 @@ impl LoopConditions {
         *self == LoopConditions::default()
     }
 
+    /// What differs from the ideal loop, e.g. `ADC 12, PWM 12, latency 1, drop 0.05`; `ideal`
+    /// for the ideal loop (legends and labels, where runs of one method in different loops must
+    /// not be mistaken for seeds of one).
+    pub fn label(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(b) = self.obs_bits {
+            parts.push(format!("ADC {b}"));
+        }
+        if self.obs_range.is_some() {
+            parts.push("ADC range given".to_owned());
+        }
+        if let Some(b) = self.act_bits {
+            parts.push(format!("PWM {b}"));
+        }
+        match self.latency_min {
+            Some(lo) => parts.push(format!("latency {lo}..={}", self.latency)),
+            None if self.latency > 0 => parts.push(format!("latency {}", self.latency)),
+            None => {}
+        }
+        let f = &self.faults;
+        for (name, v) in [
+            ("drop", f.drop_rate),
+            ("corrupt", f.corrupt_rate),
+            ("noise", f.noise),
+        ] {
+            if v != 0.0 {
+                parts.push(format!("{name} {v}"));
+            }
+        }
+        if parts.is_empty() {
+            "ideal".to_owned()
+        } else {
+            parts.join(", ")
+        }
+    }
+
     /// Commands an actor trained for this loop keeps as input: the largest latency, and at least
     /// one where frames can be lost, since then the command the plant holds is part of the state.
     pub fn history(&self) -> usize {
@@ -346,6 +382,20 @@ mod tests {
             latency: 2,
             ..Profile::Faults.conditions()
         }
+    }
+
+    #[test]
+    fn labels_name_what_differs_from_the_ideal_loop() {
+        assert_eq!(LoopConditions::default().label(), "ideal");
+        assert_eq!(
+            Profile::Faults.conditions().label(),
+            "ADC 12, PWM 12, latency 1, drop 0.05, corrupt 0.05, noise 0.01"
+        );
+        let dr = LoopConditions {
+            latency_min: Some(0),
+            ..Profile::Latency1.conditions()
+        };
+        assert_eq!(dr.label(), "ADC 12, PWM 12, latency 0..=1");
     }
 
     #[test]

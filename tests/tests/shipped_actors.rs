@@ -11,6 +11,7 @@ const SHIPPED: &[(&str, &str)] = &[
     ("pt-lif-idp-latency1", "InvertedDoublePendulum-v4"),
     ("pt-lif-idp-drops", "InvertedDoublePendulum-v4"),
     ("pt-lif-idp-faults", "InvertedDoublePendulum-v4"),
+    ("pt-lif-hopper", "Hopper-v4"),
     ("pt-lif-hopper-faults", "Hopper-v4"),
 ];
 /// Episodes re-run per actor (the report's first ones: the export seeds a fresh env once).
