@@ -122,8 +122,9 @@ fn step_label(x: &f64) -> String {
     }
 }
 
-/// Groups runs by (env, method, loop conditions when not ideal) and averages their curves (returns, or the `metric` column of
-/// metrics.csv) over the common steps; `runs` may name run folders or folders of them.
+/// Groups runs by (env, method, loop conditions when not ideal) and averages their curves
+/// (returns, or the `metric` column of metrics.csv) over the common steps; `runs` may name run
+/// folders or folders of them.
 pub fn curves(runs: &[PathBuf], metric: Option<&str>) -> Result<Vec<Curve>> {
     let runs = crate::run_dir::run_folders(runs)?;
     let mut groups: BTreeMap<(String, String), Vec<EvalCurve>> = BTreeMap::new();

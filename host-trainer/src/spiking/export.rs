@@ -11,15 +11,22 @@ use snn_core::{LayerSpec, MIN_ENC_SIGMA, ModelSpec};
 /// export's clamp is for checkpoints trained before it did.
 pub const EXPORTED_MIN_ENC_SIGMA: f32 = 2.0 * MIN_ENC_SIGMA;
 
+/// `s`, or [`EXPORTED_MIN_ENC_SIGMA`] with its sign where it is narrower.
+fn exportable_width(s: f32) -> f32 {
+    if s.abs() < EXPORTED_MIN_ENC_SIGMA {
+        EXPORTED_MIN_ENC_SIGMA.copysign(s)
+    } else {
+        s
+    }
+}
+
 impl SpikingActor {
     /// Raises encoder widths below [`EXPORTED_MIN_ENC_SIGMA`] to it, sign kept: Adam can drive a
     /// width toward zero, where the stimulation's gradient in σ explodes and the loader refuses
     /// the file, so training keeps every width exportable.
     pub fn keep_encoder_widths_exportable(&mut self) {
         for s in &mut self.params.values[self.enc_sigma.clone()] {
-            if s.abs() < EXPORTED_MIN_ENC_SIGMA {
-                *s = EXPORTED_MIN_ENC_SIGMA.copysign(*s);
-            }
+            *s = exportable_width(*s);
         }
     }
 
@@ -55,13 +62,7 @@ impl SpikingActor {
             enc_mu: p[self.enc_mu.clone()].to_vec(),
             enc_sigma: p[self.enc_sigma.clone()]
                 .iter()
-                .map(|&s| {
-                    if s.abs() < EXPORTED_MIN_ENC_SIGMA {
-                        EXPORTED_MIN_ENC_SIGMA.copysign(s)
-                    } else {
-                        s
-                    }
-                })
+                .map(|&s| exportable_width(s))
                 .collect(),
             layers,
             dec_w: p[self.dec_w.clone()].to_vec(),
