@@ -269,7 +269,8 @@ fn run_loop<A: Actor>(
     let mut episode_steps = 0usize;
     let mut need_reset = true;
     let mut next_checkpoint = (st.t / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
-    let mut interval_start = Instant::now();
+    // Rates count the steps since a start that may be a resume, not a whole interval.
+    let mut interval_start = (Instant::now(), st.t);
     let mut eval_start = (Instant::now(), st.t);
     let (mut train_time, mut trained) = (0f64, 0u64);
     let mut interrupted = false;
@@ -355,14 +356,15 @@ fn run_loop<A: Actor>(
                 proxy_loss,
                 target_gap: td3.target_gap() as f64,
                 firing_rates: td3.actor.firing_rates(),
-                steps_per_s: cfg.log_every as f64 / interval_start.elapsed().as_secs_f64(),
+                steps_per_s: (st.t - interval_start.1) as f64
+                    / interval_start.0.elapsed().as_secs_f64(),
             });
             write_atomic(
                 &cfg.out.join(METRICS),
                 metrics_csv(&st.metrics, n_layers).as_bytes(),
             )?;
             st.interval = IntervalSums::default();
-            interval_start = Instant::now();
+            interval_start = (Instant::now(), st.t);
         }
         if st.t % cfg.eval_every == 0 {
             let speed = (st.t - eval_start.1) as f64 / eval_start.0.elapsed().as_secs_f64();
