@@ -13,6 +13,9 @@ const SHIPPED: &[(&str, &str)] = &[
     ("pt-lif-idp-faults", "InvertedDoublePendulum-v4"),
     ("pt-lif-hopper", "Hopper-v4"),
     ("pt-lif-hopper-faults", "Hopper-v4"),
+    ("pt-lif-walker2d", "Walker2d-v4"),
+    ("pt-lif-halfcheetah", "HalfCheetah-v4"),
+    ("pt-lif-halfcheetah-i8", "HalfCheetah-v4"),
 ];
 /// Episodes re-run per actor (the report's first ones: the export seeds a fresh env once).
 const EPISODES: usize = 2;
