@@ -16,6 +16,7 @@ const SHIPPED: &[(&str, &str)] = &[
     ("pt-lif-walker2d", "Walker2d-v4"),
     ("pt-lif-halfcheetah", "HalfCheetah-v4"),
     ("pt-lif-halfcheetah-i8", "HalfCheetah-v4"),
+    ("pt-lif-ant", "Ant-v4"),
 ];
 /// Episodes re-run per actor (the report's first ones: the export seeds a fresh env once).
 const EPISODES: usize = 2;
