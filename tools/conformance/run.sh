@@ -12,17 +12,11 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
-venv="$here/.venv"
 # imageio and packaging are imported by gymnasium.envs.mujoco (rendering), though nothing here renders.
 pins=(mujoco==3.17.0 gymnasium==1.4.0 "numpy>=2,<3" imageio packaging)
 
-python="${PYTHON:-python3}"
-if [[ ! -x "$venv/bin/python" ]]; then
-    echo "conformance: creating $venv" >&2
-    "$python" -m venv "$venv"
-fi
-# pip is a no-op when the pins are already satisfied, so this costs little on later runs.
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${pins[@]}"
+source "$here/../venv.sh"
+tool_venv conformance "$here" "${pins[@]}"
 
 if [[ $# -eq 0 ]]; then
     set -- --out "$root/mujoco-tasks/tests/fixtures"

@@ -8,14 +8,8 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-venv="$here/.venv"
 
-python="${PYTHON:-python3}"
-if [[ ! -x "$venv/bin/python" ]]; then
-    echo "rliable: creating $venv" >&2
-    "$python" -m venv "$venv"
-fi
-# pip is a no-op when the pins are already satisfied, so this costs little on later runs.
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$here/requirements.txt"
+source "$here/../venv.sh"
+tool_venv rliable "$here" -r "$here/requirements.txt"
 
 exec "$venv/bin/python" "$here/record.py" "$@"

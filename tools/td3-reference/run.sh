@@ -9,15 +9,9 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-venv="$here/.venv"
 
-python="${PYTHON:-python3}"
-if [[ ! -x "$venv/bin/python" ]]; then
-    echo "td3-reference: creating $venv" >&2
-    "$python" -m venv "$venv"
-fi
-# pip is a no-op when the pins are already satisfied, so this costs little on later runs.
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$here/requirements.txt"
+source "$here/../venv.sh"
+tool_venv td3-reference "$here" -r "$here/requirements.txt"
 
 if [[ "${TD3_REFERENCE_THREADS:-1}" == 1 ]]; then
     export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
