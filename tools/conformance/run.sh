@@ -16,7 +16,7 @@ root="$(cd "$here/../.." && pwd)"
 pins=(mujoco==3.17.0 gymnasium==1.4.0 "numpy>=2,<3" imageio packaging)
 
 source "$here/../venv.sh"
-tool_venv conformance "$here" "${pins[@]}"
+tool_venv "$here" "${pins[@]}"
 
 if [[ $# -eq 0 ]]; then
     set -- --out "$root/mujoco-tasks/tests/fixtures"

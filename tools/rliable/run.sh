@@ -10,6 +10,6 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
 source "$here/../venv.sh"
-tool_venv rliable "$here" -r "$here/requirements.txt"
+tool_venv "$here" -r "$here/requirements.txt"
 
 exec "$venv/bin/python" "$here/record.py" "$@"

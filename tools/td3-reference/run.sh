@@ -11,7 +11,7 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
 source "$here/../venv.sh"
-tool_venv td3-reference "$here" -r "$here/requirements.txt"
+tool_venv "$here" -r "$here/requirements.txt"
 
 if [[ "${TD3_REFERENCE_THREADS:-1}" == 1 ]]; then
     export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
